@@ -1,0 +1,517 @@
+//! Configuration: TOML with defaults that run out of the box, validated at
+//! load with errors that name the key, the bad value and what is expected.
+
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+
+/// A configuration that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read config file {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// The TOML is malformed, has an unknown key or a value of the wrong type.
+    #[error("{origin}: {message}")]
+    Parse {
+        /// File name or "inline config".
+        origin: String,
+        /// toml's message, which names the key and line.
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("{origin}: `{key}` = {value} is invalid: expected {expected}")]
+    Invalid {
+        /// File name or "inline config".
+        origin: String,
+        /// Dotted key, e.g. `source.fps`.
+        key: &'static str,
+        /// The value given.
+        value: String,
+        /// What is accepted.
+        expected: String,
+    },
+}
+
+/// The whole configuration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    /// Instance naming.
+    pub instance: Instance,
+    /// Where frames come from.
+    pub source: Source,
+    /// The synthetic scene.
+    pub synthetic: Synthetic,
+    /// The heading model and ONNX Runtime.
+    pub model: Model,
+    /// The crop stage.
+    pub crop: Crop,
+    /// The ray-casting stage.
+    pub raycast: Raycast,
+    /// The supervisor.
+    pub supervisor: Supervisor,
+}
+
+/// `[instance]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Instance {
+    /// Prefix of every service name (`<prefix>/frames`, …).
+    pub prefix: String,
+    /// Prefix of iceoryx2's files in `/dev/shm` and `/tmp/iceoryx2`; empty
+    /// keeps iceoryx2's default (`iox2_`). Clients must use the same.
+    pub iceoryx2_prefix: String,
+}
+
+impl Default for Instance {
+    fn default() -> Self {
+        Instance {
+            prefix: "hde".into(),
+            iceoryx2_prefix: String::new(),
+        }
+    }
+}
+
+/// `[source]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Source {
+    /// `synthetic`, `file:PATH`, `gst:PIPELINE` or `images:DIR`.
+    pub uri: String,
+    /// Frame rate of sources that have none of their own.
+    pub fps: f64,
+    /// Stop after this many frames (0 = run until stopped).
+    pub frames: u64,
+    /// Id stamped into every frame's `source_id`.
+    pub source_id: u32,
+}
+
+impl Default for Source {
+    fn default() -> Self {
+        Source {
+            uri: "synthetic".into(),
+            fps: 30.0,
+            frames: 0,
+            source_id: 0,
+        }
+    }
+}
+
+/// `[synthetic]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Synthetic {
+    /// Seed of the scene.
+    pub seed: u64,
+    /// `person` or `car`.
+    pub actor: String,
+    /// Image width.
+    pub width: u32,
+    /// Image height.
+    pub height: u32,
+    /// `[min, max]` camera range, metres.
+    pub range_m: [f64; 2],
+    /// `[min, max]` camera elevation, degrees.
+    pub elevation_deg: [f64; 2],
+    /// Horizontal field of view, degrees.
+    pub hfov_deg: f64,
+    /// Pixel noise standard deviation (0–255).
+    pub noise: f64,
+}
+
+impl Default for Synthetic {
+    fn default() -> Self {
+        let d = hde_scene::SceneConfig::default();
+        Synthetic {
+            seed: d.seed,
+            actor: "person".into(),
+            width: d.width,
+            height: d.height,
+            range_m: [d.range_m.0, d.range_m.1],
+            elevation_deg: [d.elevation_deg.0, d.elevation_deg.1],
+            hfov_deg: d.hfov_deg,
+            noise: d.noise,
+        }
+    }
+}
+
+/// `[model]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Model {
+    /// The ONNX heading model; empty = search (see `paths`).
+    pub path: String,
+    /// `libonnxruntime.so`; empty = search.
+    pub ort_library: String,
+    /// ONNX Runtime intra-op threads.
+    pub threads: usize,
+}
+
+impl Default for Model {
+    fn default() -> Self {
+        Model {
+            path: String::new(),
+            ort_library: String::new(),
+            threads: 1,
+        }
+    }
+}
+
+/// `[crop]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Crop {
+    /// Boxes smaller than this (either side, pixels) are skipped.
+    pub min_box_px: f32,
+    /// Boxes larger than this multiple of the frame's larger side are skipped.
+    pub max_box_frames: f32,
+}
+
+impl Default for Crop {
+    fn default() -> Self {
+        Crop {
+            min_box_px: 4.0,
+            max_box_frames: 4.0,
+        }
+    }
+}
+
+/// `[raycast]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Raycast {
+    /// Height of the ground plane, metres.
+    pub ground_z: f64,
+    /// Ground hits farther than this from the camera give no pose.
+    pub max_range_m: f64,
+    /// Camera poses farther than this from the frame's time are not used.
+    pub pose_tolerance_ms: f64,
+    /// Shift the foot point by the actor class's footprint (see docs).
+    pub footprint_correction: bool,
+    /// Standard deviation of the foot pixel, pixels (for the covariance).
+    pub pixel_sigma: f64,
+    /// Below this heading confidence the pose is flagged LOW_CONFIDENCE.
+    pub min_confidence: f32,
+}
+
+impl Default for Raycast {
+    fn default() -> Self {
+        Raycast {
+            ground_z: 0.0,
+            max_range_m: 300.0,
+            pose_tolerance_ms: 50.0,
+            footprint_correction: true,
+            pixel_sigma: 1.5,
+            min_confidence: 0.2,
+        }
+    }
+}
+
+/// `[supervisor]`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Supervisor {
+    /// First restart delay, milliseconds; doubles per quick crash.
+    pub restart_backoff_min_ms: u64,
+    /// Longest restart delay, milliseconds.
+    pub restart_backoff_max_ms: u64,
+    /// How long a stage gets to exit after SIGTERM before SIGKILL, ms.
+    pub stop_timeout_ms: u64,
+    /// How long to wait for all stages to report running, ms.
+    pub start_timeout_ms: u64,
+}
+
+impl Default for Supervisor {
+    fn default() -> Self {
+        Supervisor {
+            restart_backoff_min_ms: 100,
+            restart_backoff_max_ms: 5000,
+            stop_timeout_ms: 3000,
+            start_timeout_ms: 20000,
+        }
+    }
+}
+
+impl Config {
+    /// Loads and validates a TOML file.
+    pub fn load(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Config::parse(&text, &path.display().to_string())
+    }
+
+    /// Parses and validates TOML text; `origin` names it in errors.
+    pub fn parse(text: &str, origin: &str) -> Result<Config, ConfigError> {
+        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
+            origin: origin.to_owned(),
+            message: e.to_string().trim_end().to_owned(),
+        })?;
+        cfg.validate(origin)?;
+        Ok(cfg)
+    }
+
+    /// The configuration as TOML (passed to stage processes).
+    pub fn to_toml(&self) -> String {
+        // Serialising plain structs of strings and numbers cannot fail.
+        toml::to_string(self).unwrap_or_default()
+    }
+
+    /// Checks every value; the error names the key and what is expected.
+    pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
+        let bad = |key: &'static str, value: String, expected: &str| ConfigError::Invalid {
+            origin: origin.to_owned(),
+            key,
+            value,
+            expected: expected.to_owned(),
+        };
+        hde_shm_types::ServiceNames::new(&self.instance.prefix).map_err(|e| {
+            bad(
+                "instance.prefix",
+                format!("{:?}", self.instance.prefix),
+                &e.to_string(),
+            )
+        })?;
+        let p = &self.instance.iceoryx2_prefix;
+        if p.len() > 32 || !p.chars().all(|c| c.is_ascii_alphanumeric() || c == '_') {
+            return Err(bad(
+                "instance.iceoryx2_prefix",
+                format!("{p:?}"),
+                "at most 32 letters, digits or '_' (empty = iceoryx2's default)",
+            ));
+        }
+        crate::source::SourceUri::parse(&self.source.uri).map_err(|e| {
+            bad(
+                "source.uri",
+                format!("{:?}", self.source.uri),
+                &e.to_string(),
+            )
+        })?;
+        let s = &self.source;
+        if !(s.fps.is_finite() && s.fps > 0.0 && s.fps <= 1000.0) {
+            return Err(bad(
+                "source.fps",
+                s.fps.to_string(),
+                "a rate in (0, 1000] frames per second",
+            ));
+        }
+        let y = &self.synthetic;
+        if y.actor != "person" && y.actor != "car" {
+            return Err(bad(
+                "synthetic.actor",
+                format!("{:?}", y.actor),
+                "\"person\" or \"car\"",
+            ));
+        }
+        if !(16..=8192).contains(&y.width) {
+            return Err(bad(
+                "synthetic.width",
+                y.width.to_string(),
+                "16 ..= 8192 pixels",
+            ));
+        }
+        if !(16..=8192).contains(&y.height) {
+            return Err(bad(
+                "synthetic.height",
+                y.height.to_string(),
+                "16 ..= 8192 pixels",
+            ));
+        }
+        if !(y.range_m[0] >= 2.0 && y.range_m[0] <= y.range_m[1] && y.range_m[1] <= 500.0) {
+            return Err(bad(
+                "synthetic.range_m",
+                format!("{:?}", y.range_m),
+                "[min, max] with 2 <= min <= max <= 500 metres",
+            ));
+        }
+        if !(y.elevation_deg[0] >= 1.0
+            && y.elevation_deg[0] <= y.elevation_deg[1]
+            && y.elevation_deg[1] <= 89.0)
+        {
+            return Err(bad(
+                "synthetic.elevation_deg",
+                format!("{:?}", y.elevation_deg),
+                "[min, max] with 1 <= min <= max <= 89 degrees",
+            ));
+        }
+        if !(y.hfov_deg >= 5.0 && y.hfov_deg <= 150.0) {
+            return Err(bad(
+                "synthetic.hfov_deg",
+                y.hfov_deg.to_string(),
+                "5 ..= 150 degrees",
+            ));
+        }
+        if !(y.noise >= 0.0 && y.noise <= 64.0) {
+            return Err(bad("synthetic.noise", y.noise.to_string(), "0 ..= 64"));
+        }
+        if !(1..=64).contains(&self.model.threads) {
+            return Err(bad(
+                "model.threads",
+                self.model.threads.to_string(),
+                "1 ..= 64 threads",
+            ));
+        }
+        let c = &self.crop;
+        if !(c.min_box_px.is_finite() && c.min_box_px >= 1.0) {
+            return Err(bad(
+                "crop.min_box_px",
+                c.min_box_px.to_string(),
+                "a size >= 1 pixel",
+            ));
+        }
+        if !(c.max_box_frames.is_finite() && c.max_box_frames >= 0.1) {
+            return Err(bad(
+                "crop.max_box_frames",
+                c.max_box_frames.to_string(),
+                "a factor >= 0.1",
+            ));
+        }
+        let r = &self.raycast;
+        if !r.ground_z.is_finite() {
+            return Err(bad(
+                "raycast.ground_z",
+                r.ground_z.to_string(),
+                "a finite height in metres",
+            ));
+        }
+        if !(r.max_range_m.is_finite() && r.max_range_m > 0.0) {
+            return Err(bad(
+                "raycast.max_range_m",
+                r.max_range_m.to_string(),
+                "a distance > 0 metres",
+            ));
+        }
+        if !(r.pose_tolerance_ms.is_finite() && r.pose_tolerance_ms >= 0.0) {
+            return Err(bad(
+                "raycast.pose_tolerance_ms",
+                r.pose_tolerance_ms.to_string(),
+                "a duration >= 0 ms",
+            ));
+        }
+        if !(r.pixel_sigma.is_finite() && r.pixel_sigma > 0.0) {
+            return Err(bad(
+                "raycast.pixel_sigma",
+                r.pixel_sigma.to_string(),
+                "a value > 0 pixels",
+            ));
+        }
+        if !(r.min_confidence.is_finite() && (0.0..=1.0).contains(&r.min_confidence)) {
+            return Err(bad(
+                "raycast.min_confidence",
+                r.min_confidence.to_string(),
+                "0 ..= 1",
+            ));
+        }
+        let v = &self.supervisor;
+        if v.restart_backoff_min_ms == 0 || v.restart_backoff_min_ms > v.restart_backoff_max_ms {
+            return Err(bad(
+                "supervisor.restart_backoff_min_ms",
+                v.restart_backoff_min_ms.to_string(),
+                "1 ..= supervisor.restart_backoff_max_ms",
+            ));
+        }
+        if v.stop_timeout_ms == 0 {
+            return Err(bad(
+                "supervisor.stop_timeout_ms",
+                "0".into(),
+                "a timeout > 0 ms",
+            ));
+        }
+        if v.start_timeout_ms == 0 {
+            return Err(bad(
+                "supervisor.start_timeout_ms",
+                "0".into(),
+                "a timeout > 0 ms",
+            ));
+        }
+        Ok(())
+    }
+
+    /// The scene configuration of the synthetic source.
+    pub fn scene(&self) -> hde_scene::SceneConfig {
+        let y = &self.synthetic;
+        hde_scene::SceneConfig {
+            seed: y.seed,
+            width: y.width,
+            height: y.height,
+            fps: self.source.fps,
+            actor: if y.actor == "car" {
+                hde_scene::ActorKind::Car
+            } else {
+                hde_scene::ActorKind::Person
+            },
+            range_m: (y.range_m[0], y.range_m[1]),
+            elevation_deg: (y.elevation_deg[0], y.elevation_deg[1]),
+            hfov_deg: y.hfov_deg,
+            noise: y.noise,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_valid_and_round_trip_through_toml() {
+        let c = Config::default();
+        c.validate("defaults").unwrap();
+        let back = Config::parse(&c.to_toml(), "round trip").unwrap();
+        assert_eq!(back, c);
+        assert_eq!(Config::parse("", "empty").unwrap(), c);
+    }
+
+    #[test]
+    fn unknown_keys_are_errors_naming_the_key() {
+        let e = Config::parse("[source]\nfsp = 30\n", "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("t.toml") && e.contains("fsp"), "{e}");
+        let e = Config::parse("[sauce]\n", "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("sauce"), "{e}");
+    }
+
+    #[test]
+    fn wrong_types_name_the_key() {
+        let e = Config::parse("[source]\nfps = \"fast\"\n", "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("fps"), "{e}");
+    }
+
+    #[test]
+    fn out_of_range_values_name_key_value_and_expectation() {
+        let e = Config::parse("[source]\nfps = -3\n", "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert_eq!(
+            e,
+            "t.toml: `source.fps` = -3 is invalid: expected a rate in (0, 1000] frames per second"
+        );
+        let e = Config::parse("[synthetic]\nactor = \"horse\"\n", "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("`synthetic.actor` = \"horse\"") && e.contains("\"person\" or \"car\""));
+        let e = Config::parse("[instance]\nprefix = \"a/b\"\n", "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("instance.prefix"), "{e}");
+        let e = Config::parse("[source]\nuri = \"ftp:x\"\n", "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("source.uri"), "{e}");
+        let e = Config::parse("[synthetic]\nrange_m = [50, 10]\n", "t.toml")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("synthetic.range_m"), "{e}");
+    }
+}

@@ -1,0 +1,162 @@
+//! The stage processes. Each `run` function is the whole life of one
+//! `hde stage <name>` process: open its ports, report `Running` on `stats`,
+//! wait on a `WaitSet` for input (no polling), process, publish, and return
+//! on SIGINT/SIGTERM or when the source has finished.
+
+pub mod capture;
+pub mod crop;
+pub mod infer;
+pub mod raycast;
+
+use std::time::Duration;
+
+use hde_shm_types::{NameError, ServiceNames};
+use iceoryx2::prelude::*;
+use iceoryx2::waitset::WaitSetRunResult;
+
+use crate::config::Config;
+use crate::ipc::{IpcError, Svc};
+
+/// How often each stage publishes its stats.
+pub const STATS_PERIOD: Duration = Duration::from_secs(1);
+
+/// Why a stage stopped.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StageExit {
+    /// SIGINT or SIGTERM.
+    Signalled,
+    /// The source reached its end (frame limit or end of stream).
+    SourceFinished,
+}
+
+/// A stage could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum StageError {
+    /// Ports or node.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// The instance prefix.
+    #[error(transparent)]
+    Name(#[from] NameError),
+    /// The model.
+    #[error(transparent)]
+    Model(#[from] crate::model::ModelError),
+    /// ONNX Runtime or the model file could not be found.
+    #[error(transparent)]
+    NotFound(#[from] crate::paths::NotFound),
+    /// The synthetic scene.
+    #[error(transparent)]
+    Scene(#[from] hde_scene::SceneError),
+    /// The capture source.
+    #[error(transparent)]
+    Source(#[from] crate::source::SourceError),
+    /// The WaitSet failed.
+    #[error("waitset: {0}")]
+    WaitSet(String),
+    /// Sending or loaning a sample failed.
+    #[error("cannot publish on {service}: {reason}")]
+    Publish {
+        /// The service.
+        service: String,
+        /// iceoryx2's error.
+        reason: String,
+    },
+    /// Receiving failed.
+    #[error("cannot receive from {service}: {reason}")]
+    Receive {
+        /// The service.
+        service: String,
+        /// iceoryx2's error.
+        reason: String,
+    },
+}
+
+/// The services and node of one stage process.
+pub(crate) struct StageCtx {
+    pub node: Node<Svc>,
+    pub names: ServiceNames,
+}
+
+impl StageCtx {
+    pub(crate) fn new(cfg: &Config, role: &str) -> Result<StageCtx, StageError> {
+        Ok(StageCtx {
+            node: crate::ipc::node(cfg, role)?,
+            names: ServiceNames::new(&cfg.instance.prefix)?,
+        })
+    }
+}
+
+pub(crate) fn waitset() -> Result<WaitSet<Svc>, StageError> {
+    WaitSetBuilder::new()
+        .create::<Svc>()
+        .map_err(|e| StageError::WaitSet(format!("{e:?}")))
+}
+
+pub(crate) fn ws_err(e: impl core::fmt::Debug) -> StageError {
+    StageError::WaitSet(format!("{e:?}"))
+}
+
+pub(crate) fn publish_err(service: &str, e: impl core::fmt::Debug) -> StageError {
+    StageError::Publish {
+        service: service.to_owned(),
+        reason: format!("{e:?}"),
+    }
+}
+
+pub(crate) fn receive_err(service: &str, e: impl core::fmt::Debug) -> StageError {
+    StageError::Receive {
+        service: service.to_owned(),
+        reason: format!("{e:?}"),
+    }
+}
+
+/// Tracks `seq` of an input whose publisher sends every sequence number,
+/// counting gaps as drops.
+#[derive(Debug, Default, Clone, Copy)]
+pub(crate) struct SeqTracker {
+    last: Option<u64>,
+}
+
+impl SeqTracker {
+    /// Returns how many samples were lost before `seq` (0 for the first, and
+    /// for a restart of the publisher where seq goes back).
+    pub(crate) fn observe(&mut self, seq: u64) -> u64 {
+        let lost = match self.last {
+            Some(l) if seq > l => seq - l - 1,
+            _ => 0,
+        };
+        self.last = Some(seq);
+        lost
+    }
+}
+
+/// Runs one wait of a stage's WaitSet; `Ok(false)` when a termination
+/// signal arrived.
+pub(crate) fn wait_once<F: FnMut(WaitSetAttachmentId<Svc>) -> CallbackProgression>(
+    ws: &WaitSet<Svc>,
+    timeout: Duration,
+    f: F,
+) -> Result<bool, StageError> {
+    match ws
+        .wait_and_process_once_with_timeout(f, timeout)
+        .map_err(ws_err)?
+    {
+        WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => Ok(false),
+        WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => Ok(true),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn seq_gaps_count_as_drops() {
+        let mut t = SeqTracker::default();
+        assert_eq!(t.observe(5), 0);
+        assert_eq!(t.observe(6), 0);
+        assert_eq!(t.observe(9), 2);
+        assert_eq!(t.observe(3), 0); // publisher restarted
+        assert_eq!(t.observe(4), 0);
+    }
+}

@@ -1,0 +1,280 @@
+//! What a run measured: the summary JSON of `hde run --frames N` and the
+//! live line.
+
+use std::collections::BTreeMap;
+
+use hde_shm_types::{pose_status, ActorPose, GroundTruth, Stage};
+use serde::Serialize;
+
+use crate::ipc::quantile_of;
+
+/// Latency percentiles, microseconds.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]
+pub struct LatencyUs {
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Maximum.
+    pub max: f64,
+}
+
+/// Position error statistics, metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct PositionError {
+    /// Median.
+    pub median: f64,
+    /// 95th percentile.
+    pub p95: f64,
+}
+
+/// Heading error statistics, degrees.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct HeadingError {
+    /// Median.
+    pub median: f64,
+    /// Mean.
+    pub mean: f64,
+}
+
+/// The last line of `hde run --frames N`.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Summary {
+    /// Frames captured.
+    pub frames: u64,
+    /// Valid poses published.
+    pub poses: u64,
+    /// Poses per second over the run.
+    pub fps: f64,
+    /// Capture → pose published.
+    pub latency_us: LatencyUs,
+    /// Stage restarts by the supervisor.
+    pub restarts: u64,
+    /// Frames lost inside the pipeline (not explained by a skip).
+    pub dropped: u64,
+    /// Position error against ground truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub position_error_m: Option<PositionError>,
+    /// Heading error against ground truth.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub heading_error_deg: Option<HeadingError>,
+    /// Share of poses with heading error < 22.5°.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub acc_22_5: Option<f64>,
+    /// Share of poses with heading error < 45°.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub acc_45: Option<f64>,
+}
+
+/// Accumulates poses and ground truth during a run.
+#[derive(Debug, Default)]
+pub struct Recorder {
+    truth: BTreeMap<u64, GroundTruth>,
+    unmatched: Vec<ActorPose>,
+    /// Highest frame seq seen in ground truth.
+    pub last_truth_seq: Option<u64>,
+    /// Number of ground-truth samples (= frames of a synthetic source).
+    pub truth_count: u64,
+    /// Valid poses.
+    pub poses: u64,
+    /// All pose samples, valid or flagged.
+    pub pose_samples: u64,
+    /// Latest pose seq.
+    pub last_pose_seq: Option<u64>,
+    latencies_ns: Vec<u64>,
+    position_err: Vec<f64>,
+    heading_err_deg: Vec<f64>,
+    first_pose_ns: Option<u64>,
+    last_pose_ns: u64,
+}
+
+/// Ground truth kept for matching (poses lag frames by a few at most).
+const TRUTH_WINDOW: usize = 4096;
+
+impl Recorder {
+    /// Records a ground-truth sample.
+    pub fn truth(&mut self, t: GroundTruth) {
+        self.truth_count += 1;
+        self.last_truth_seq = Some(t.meta.seq);
+        self.truth.insert(t.meta.seq, t);
+        while self.truth.len() > TRUTH_WINDOW {
+            self.truth.pop_first();
+        }
+        let pending = std::mem::take(&mut self.unmatched);
+        for p in pending {
+            self.score(&p);
+        }
+    }
+
+    /// Records a pose sample; returns its capture → publish latency.
+    pub fn pose(&mut self, p: &ActorPose) -> Option<u64> {
+        self.pose_samples += 1;
+        self.last_pose_seq = Some(p.meta.seq);
+        if p.status & pose_status::VALID == 0 {
+            return None;
+        }
+        self.poses += 1;
+        let lat = p.meta.latency_ns(Stage::Raycast)?;
+        self.latencies_ns.push(lat);
+        let done = p.meta.done_ns[Stage::Raycast.index()];
+        self.first_pose_ns.get_or_insert(done);
+        self.last_pose_ns = done;
+        if self.truth.contains_key(&p.meta.seq) {
+            self.score(p);
+        } else if self.unmatched.len() < 64 {
+            self.unmatched.push(*p);
+        }
+        Some(lat)
+    }
+
+    fn score(&mut self, p: &ActorPose) {
+        let Some(t) = self.truth.get(&p.meta.seq) else {
+            return;
+        };
+        self.position_err.push((p.x - t.x).hypot(p.y - t.y));
+        let d = hde_scene::wrap_angle(p.theta_world - t.theta_world)
+            .abs()
+            .to_degrees();
+        self.heading_err_deg.push(d);
+    }
+
+    /// Heading errors so far (degrees), for the live line.
+    pub fn heading_errors(&self) -> &[f64] {
+        &self.heading_err_deg
+    }
+
+    /// The summary; `frames`, `restarts` and `dropped` come from the
+    /// supervisor's counters.
+    pub fn summary(&self, frames: u64, restarts: u64, dropped: u64) -> Summary {
+        let mut lat = self.latencies_ns.clone();
+        let us = |v: u64| v as f64 / 1000.0;
+        let latency_us = LatencyUs {
+            p50: us(quantile_of(&mut lat, 0.5)),
+            p99: us(quantile_of(&mut lat, 0.99)),
+            max: us(lat.iter().copied().max().unwrap_or(0)),
+        };
+        let span_s = self
+            .first_pose_ns
+            .map(|f| (self.last_pose_ns - f) as f64 * 1e-9)
+            .unwrap_or(0.0);
+        let fps = if self.poses > 1 && span_s > 0.0 {
+            (self.poses - 1) as f64 / span_s
+        } else {
+            0.0
+        };
+        let has_truth = !self.position_err.is_empty();
+        let n = self.heading_err_deg.len().max(1) as f64;
+        Summary {
+            frames,
+            poses: self.poses,
+            fps: round(fps, 2),
+            latency_us: LatencyUs {
+                p50: round(latency_us.p50, 1),
+                p99: round(latency_us.p99, 1),
+                max: round(latency_us.max, 1),
+            },
+            restarts,
+            dropped,
+            position_error_m: has_truth.then(|| PositionError {
+                median: round(quantile_f(&self.position_err, 0.5), 4),
+                p95: round(quantile_f(&self.position_err, 0.95), 4),
+            }),
+            heading_error_deg: has_truth.then(|| HeadingError {
+                median: round(quantile_f(&self.heading_err_deg, 0.5), 2),
+                mean: round(self.heading_err_deg.iter().sum::<f64>() / n, 2),
+            }),
+            acc_22_5: has_truth.then(|| {
+                round(
+                    self.heading_err_deg.iter().filter(|&&d| d < 22.5).count() as f64 / n,
+                    4,
+                )
+            }),
+            acc_45: has_truth.then(|| {
+                round(
+                    self.heading_err_deg.iter().filter(|&&d| d < 45.0).count() as f64 / n,
+                    4,
+                )
+            }),
+        }
+    }
+}
+
+fn round(v: f64, digits: i32) -> f64 {
+    let k = 10f64.powi(digits);
+    (v * k).round() / k
+}
+
+/// Nearest-rank quantile of floats (NaN-free input).
+pub fn quantile_f(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(f64::total_cmp);
+    let rank = ((q.clamp(0.0, 1.0) * s.len() as f64).ceil() as usize).clamp(1, s.len());
+    s[rank - 1]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hde_shm_types::FrameMeta;
+
+    fn pose(seq: u64, x: f64, theta: f64, lat_us: u64) -> ActorPose {
+        let mut meta = FrameMeta {
+            seq,
+            capture_ns: 1_000_000 + seq * 33_000_000,
+            ..Default::default()
+        };
+        meta.done_ns[Stage::Raycast.index()] = meta.capture_ns + lat_us * 1000;
+        ActorPose {
+            meta,
+            x,
+            y: 0.0,
+            theta_world: theta,
+            status: pose_status::VALID,
+            ..Default::default()
+        }
+    }
+
+    fn truth(seq: u64) -> GroundTruth {
+        GroundTruth {
+            meta: FrameMeta {
+                seq,
+                ..Default::default()
+            },
+            x: 0.0,
+            y: 0.0,
+            theta_world: 3.1,
+            ..Default::default()
+        }
+    }
+
+    #[test]
+    fn summary_scores_against_truth_in_any_arrival_order() {
+        let mut r = Recorder::default();
+        r.truth(truth(0));
+        r.pose(&pose(0, 0.1, 3.1, 500));
+        // Pose before its truth.
+        r.pose(&pose(1, 0.3, -3.1, 700));
+        r.truth(truth(1));
+        r.truth(truth(2));
+        r.pose(&pose(2, 0.2, 3.1 - 1.0, 900));
+        let mut invalid = pose(3, 9.0, 0.0, 100);
+        invalid.status = pose_status::RAY_MISSES_GROUND;
+        r.pose(&invalid);
+        let s = r.summary(4, 1, 0);
+        assert_eq!((s.frames, s.poses, s.restarts), (4, 3, 1));
+        let pe = s.position_error_m.unwrap();
+        assert!((pe.median - 0.2).abs() < 1e-9 && (pe.p95 - 0.3).abs() < 1e-9);
+        // Errors: 0°, wrap(−6.2 rad) = 4.6°, 57.3°.
+        let he = s.heading_error_deg.unwrap();
+        assert!((he.median - 4.63).abs() < 0.02, "{he:?}");
+        assert!((s.acc_22_5.unwrap() - 2.0 / 3.0).abs() < 1e-3);
+        assert_eq!(s.latency_us.p50, 700.0);
+        assert_eq!(s.latency_us.max, 900.0);
+        assert!((s.fps - 2.0 / 0.0664).abs() < 0.01, "{}", s.fps);
+        let json = serde_json::to_string(&s).unwrap();
+        assert!(json.contains("\"acc_22_5\""));
+    }
+}

@@ -1,0 +1,327 @@
+//! Actor geometry: articulated boxes with per-face colours.
+//!
+//! A person faces +x in its own frame: feet and nose point forward, the face
+//! (skin, eyes) is on the front of the head and hair covers the back, arms
+//! and legs swing in opposition with the gait phase. A car faces +x: white
+//! headlights and a windscreen at the front, red tail lights at the back.
+
+use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
+use rand::Rng;
+use rand_chacha::ChaCha8Rng;
+
+use crate::{motion::ActorState, rand_range, ActorKind};
+
+/// RGB colour, 0–255.
+pub type Rgb = [f32; 3];
+
+/// One rigid box of an actor.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Part {
+    /// Centre in the world.
+    pub centre: Point3<f64>,
+    /// Orientation in the world.
+    pub rotation: UnitQuaternion<f64>,
+    /// Half extents along the part's own axes.
+    pub half: Vector3<f64>,
+    /// Colours of the faces +x, −x, +y, −y, +z, −z.
+    pub colors: [Rgb; 6],
+}
+
+impl Part {
+    /// The eight corners in the world.
+    pub fn corners(&self) -> [Point3<f64>; 8] {
+        let mut out = [Point3::origin(); 8];
+        for (i, c) in out.iter_mut().enumerate() {
+            let s = Vector3::new(
+                if i & 1 == 0 { -1.0 } else { 1.0 },
+                if i & 2 == 0 { -1.0 } else { 1.0 },
+                if i & 4 == 0 { -1.0 } else { 1.0 },
+            );
+            *c = self.centre + self.rotation * self.half.component_mul(&s);
+        }
+        out
+    }
+}
+
+/// How an actor looks; fixed for a sequence.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Appearance {
+    /// The actor.
+    pub kind: ActorKind,
+    /// Overall size factor (person height / 1.75 m, car length / 4.4 m).
+    pub scale: f64,
+    /// Person: shirt; car: body.
+    pub primary: Rgb,
+    /// Person: trousers; car: cabin roof.
+    pub secondary: Rgb,
+    /// Person: skin.
+    pub skin: Rgb,
+    /// Person: hair.
+    pub hair: Rgb,
+    /// Person: shoes; car: tyres.
+    pub shoes: Rgb,
+}
+
+fn color(rng: &mut ChaCha8Rng, palette: &[Rgb]) -> Rgb {
+    let base = palette[rng.random_range(0..palette.len())];
+    let j = |c: f32, rng: &mut ChaCha8Rng| (c * rand_range(rng, 0.8, 1.2) as f32).clamp(0.0, 255.0);
+    [j(base[0], rng), j(base[1], rng), j(base[2], rng)]
+}
+
+const CLOTHES: &[Rgb] = &[
+    [200.0, 30.0, 30.0],
+    [30.0, 60.0, 180.0],
+    [40.0, 140.0, 60.0],
+    [230.0, 200.0, 40.0],
+    [240.0, 240.0, 240.0],
+    [30.0, 30.0, 35.0],
+    [120.0, 60.0, 160.0],
+    [230.0, 120.0, 30.0],
+    [90.0, 90.0, 100.0],
+];
+const TROUSERS: &[Rgb] = &[
+    [35.0, 45.0, 90.0],
+    [30.0, 30.0, 30.0],
+    [110.0, 95.0, 70.0],
+    [70.0, 70.0, 75.0],
+    [150.0, 130.0, 100.0],
+];
+const SKIN: &[Rgb] = &[
+    [240.0, 200.0, 170.0],
+    [200.0, 150.0, 110.0],
+    [140.0, 95.0, 65.0],
+    [90.0, 60.0, 40.0],
+];
+const HAIR: &[Rgb] = &[
+    [30.0, 20.0, 15.0],
+    [90.0, 60.0, 30.0],
+    [200.0, 170.0, 90.0],
+    [120.0, 120.0, 120.0],
+];
+const CAR: &[Rgb] = &[
+    [200.0, 20.0, 20.0],
+    [20.0, 40.0, 160.0],
+    [230.0, 230.0, 230.0],
+    [25.0, 25.0, 25.0],
+    [150.0, 150.0, 160.0],
+    [30.0, 110.0, 50.0],
+    [220.0, 180.0, 30.0],
+];
+
+impl Appearance {
+    /// A random appearance for `kind`.
+    pub fn random(kind: ActorKind, rng: &mut ChaCha8Rng) -> Appearance {
+        match kind {
+            ActorKind::Person => Appearance {
+                kind,
+                scale: rand_range(rng, 0.9, 1.08),
+                primary: color(rng, CLOTHES),
+                secondary: color(rng, TROUSERS),
+                skin: color(rng, SKIN),
+                hair: color(rng, HAIR),
+                shoes: color(
+                    rng,
+                    &[
+                        [20.0, 20.0, 20.0],
+                        [230.0, 230.0, 230.0],
+                        [110.0, 60.0, 30.0],
+                    ],
+                ),
+            },
+            ActorKind::Car => {
+                let body = color(rng, CAR);
+                Appearance {
+                    kind,
+                    scale: rand_range(rng, 0.9, 1.1),
+                    primary: body,
+                    secondary: body,
+                    skin: [0.0; 3],
+                    hair: [0.0; 3],
+                    shoes: [20.0, 20.0, 20.0],
+                }
+            }
+        }
+    }
+}
+
+/// Builds parts in an actor's local frame (x forward, z up, origin at the
+/// ground centre) and places them in the world.
+struct Builder {
+    origin: Translation3<f64>,
+    yaw: UnitQuaternion<f64>,
+    parts: Vec<Part>,
+}
+
+impl Builder {
+    /// A box centred at `c` (local), rotated by `r` (local), half size `h`.
+    fn add(&mut self, c: Vector3<f64>, r: UnitQuaternion<f64>, h: Vector3<f64>, colors: [Rgb; 6]) {
+        self.parts.push(Part {
+            centre: self.origin * Point3::from(self.yaw * c),
+            rotation: self.yaw * r,
+            half: h,
+            colors,
+        });
+    }
+}
+
+fn uniform(c: Rgb) -> [Rgb; 6] {
+    [c; 6]
+}
+
+/// The parts of `actor` in the world.
+pub(crate) fn parts(actor: &ActorState, look: &Appearance) -> Vec<Part> {
+    let mut b = Builder {
+        origin: Translation3::new(actor.x, actor.y, 0.0),
+        yaw: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), actor.heading),
+        parts: Vec::with_capacity(24),
+    };
+    match actor.kind {
+        ActorKind::Person => person(&mut b, actor, look),
+        ActorKind::Car => car(&mut b, actor, look),
+    }
+    b.parts
+}
+
+fn person(b: &mut Builder, actor: &ActorState, look: &Appearance) {
+    let k = look.scale;
+    let swing = actor.swing * actor.phase.sin();
+    let leg_len = 0.82 * k;
+    // The stance foot touches the ground: the hip drops as the legs spread.
+    let hip_z = leg_len * swing.abs().cos() + 0.06 * k;
+    let pitch = |a: f64| UnitQuaternion::from_axis_angle(&Vector3::y_axis(), a);
+    let none = UnitQuaternion::identity();
+    for (side, phase_sign) in [(1.0, 1.0), (-1.0, -1.0)] {
+        let a = swing * phase_sign;
+        let r = pitch(a);
+        let hip = Vector3::new(0.0, 0.1 * k * side, hip_z);
+        let leg_centre = hip + r * Vector3::new(0.0, 0.0, -leg_len / 2.0);
+        b.add(
+            leg_centre,
+            r,
+            Vector3::new(0.07, 0.07, leg_len / 2.0) * k,
+            uniform(look.secondary),
+        );
+        // Foot: longer forward than back, so the front is visible.
+        let foot = hip + r * Vector3::new(0.07 * k, 0.0, -leg_len - 0.03 * k);
+        b.add(
+            foot,
+            r,
+            Vector3::new(0.13, 0.055, 0.03) * k,
+            uniform(look.shoes),
+        );
+    }
+    let torso_z = hip_z + 0.29 * k;
+    b.add(
+        Vector3::new(0.0, 0.0, torso_z),
+        none,
+        Vector3::new(0.12, 0.2, 0.3) * k,
+        uniform(look.primary),
+    );
+    let shoulder_z = hip_z + 0.56 * k;
+    for (side, phase_sign) in [(1.0, -1.0), (-1.0, 1.0)] {
+        let r = pitch(swing * phase_sign * 0.8);
+        let shoulder = Vector3::new(0.0, 0.26 * k * side, shoulder_z);
+        let arm = shoulder + r * Vector3::new(0.0, 0.0, -0.3 * k);
+        b.add(
+            arm,
+            r,
+            Vector3::new(0.05, 0.05, 0.3) * k,
+            uniform(look.primary),
+        );
+        let hand = shoulder + r * Vector3::new(0.0, 0.0, -0.64 * k);
+        b.add(
+            hand,
+            r,
+            Vector3::new(0.045, 0.04, 0.05) * k,
+            uniform(look.skin),
+        );
+    }
+    let head_z = shoulder_z + 0.19 * k;
+    let mut head = uniform(look.hair);
+    head[0] = look.skin; // face forward
+    head[2] = look.skin; // ears
+    head[3] = look.skin;
+    b.add(
+        Vector3::new(0.0, 0.0, head_z),
+        none,
+        Vector3::new(0.1, 0.09, 0.12) * k,
+        head,
+    );
+    // Hair cap on top, slightly behind.
+    b.add(
+        Vector3::new(-0.015 * k, 0.0, head_z + 0.12 * k),
+        none,
+        Vector3::new(0.105, 0.095, 0.02) * k,
+        uniform(look.hair),
+    );
+    // Eyes and nose on the face.
+    for side in [1.0, -1.0] {
+        b.add(
+            Vector3::new(0.1 * k, 0.04 * k * side, head_z + 0.03 * k),
+            none,
+            Vector3::new(0.008, 0.018, 0.014) * k,
+            uniform([25.0, 25.0, 30.0]),
+        );
+    }
+    let nose = [look.skin[0] * 0.85, look.skin[1] * 0.8, look.skin[2] * 0.8];
+    b.add(
+        Vector3::new(0.115 * k, 0.0, head_z - 0.01 * k),
+        none,
+        Vector3::new(0.02, 0.018, 0.03) * k,
+        uniform(nose),
+    );
+}
+
+fn car(b: &mut Builder, actor: &ActorState, look: &Appearance) {
+    let k = look.scale;
+    let none = UnitQuaternion::identity();
+    let body = look.primary;
+    b.add(
+        Vector3::new(0.0, 0.0, 0.67 * k),
+        none,
+        Vector3::new(2.2, 0.9, 0.37) * k,
+        uniform(body),
+    );
+    let glass = [40.0, 55.0, 70.0];
+    let mut cabin = uniform(glass);
+    cabin[4] = look.secondary; // roof
+    cabin[1] = [60.0, 70.0, 85.0]; // rear window, lighter than the windscreen
+    b.add(
+        Vector3::new(-0.35 * k, 0.0, 1.3 * k),
+        none,
+        Vector3::new(1.1, 0.78, 0.26) * k,
+        cabin,
+    );
+    // Wheels (rotating boxes read as wheels at drone distances).
+    let spin = UnitQuaternion::from_axis_angle(&Vector3::y_axis(), actor.phase);
+    for (x, y) in [(1.4, 0.86), (1.4, -0.86), (-1.4, 0.86), (-1.4, -0.86)] {
+        b.add(
+            Vector3::new(x * k, y * k, 0.32 * k),
+            spin,
+            Vector3::new(0.3, 0.11, 0.3) * k,
+            uniform(look.shoes),
+        );
+    }
+    // Headlights (front, +x) and tail lights (back).
+    for y in [0.6, -0.6] {
+        b.add(
+            Vector3::new(2.2 * k, y * k, 0.8 * k),
+            none,
+            Vector3::new(0.03, 0.2, 0.08) * k,
+            uniform([255.0, 250.0, 210.0]),
+        );
+        b.add(
+            Vector3::new(-2.2 * k, y * k, 0.85 * k),
+            none,
+            Vector3::new(0.03, 0.2, 0.07) * k,
+            uniform([210.0, 20.0, 20.0]),
+        );
+    }
+    // Dark grille between the headlights.
+    b.add(
+        Vector3::new(2.2 * k, 0.0, 0.6 * k),
+        none,
+        Vector3::new(0.025, 0.35, 0.08) * k,
+        uniform([30.0, 30.0, 30.0]),
+    );
+}

@@ -1,0 +1,68 @@
+//! Shared-memory contract of the hde pipeline.
+//!
+//! This is the one crate that every hde process and every client links. It
+//! holds the `#[repr(C)]` payloads exchanged over iceoryx2, the service names
+//! (with a configurable instance prefix), the queue sizes every opener of a
+//! service must agree on, and the [`LAYOUT_VERSION`] that makes a peer built
+//! from another version of this crate fail with a clear message instead of
+//! misreading memory.
+//!
+//! ```
+//! use hde_shm_types::{ServiceNames, Stage};
+//!
+//! let names = ServiceNames::new("hde").unwrap();
+//! assert_eq!(names.actor_pose(), "hde/actor_pose");
+//! assert_eq!(Stage::Raycast.name(), "raycast");
+//! ```
+//!
+//! Opening a service goes through [`open`], which checks the layout version:
+//!
+//! ```no_run
+//! use hde_shm_types::{open, ActorPose, ServiceNames};
+//! use iceoryx2::prelude::*;
+//!
+//! let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+//! let names = ServiceNames::new("hde").unwrap();
+//! let service = open::pubsub::<ActorPose>(&node, &names.actor_pose(), &open::ACTOR_POSE).unwrap();
+//! let subscriber = service.subscriber_builder().create().unwrap();
+//! # let _ = subscriber;
+//! ```
+
+pub mod names;
+pub mod open;
+mod payloads;
+
+pub use names::{NameError, ServiceNames};
+pub use payloads::*;
+
+/// Version of the memory layout of every payload in this crate.
+///
+/// Bump it with any change to a payload's fields, their order or their types.
+/// It is stored as a service attribute and in every type name, so opening a
+/// service created by a peer of another version fails with
+/// [`open::OpenError::LayoutMismatch`].
+pub const LAYOUT_VERSION: u32 = 1;
+
+/// Side of the square crop tensor the model consumes.
+pub const CROP_SIZE: usize = 192;
+
+/// Number of `f32` elements of one `[3, 192, 192]` crop tensor.
+pub const CROP_TENSOR_LEN: usize = 3 * CROP_SIZE * CROP_SIZE;
+
+/// Most detections one [`Detections`] sample carries.
+pub const MAX_DETECTIONS: usize = 32;
+
+/// Current `CLOCK_MONOTONIC` time in nanoseconds, the clock of every
+/// timestamp in the payloads (shared by all processes on the machine).
+pub fn monotonic_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: clock_gettime writes one timespec through a pointer to a live,
+    // aligned value; CLOCK_MONOTONIC exists on every Linux kernel.
+    unsafe { libc::clock_gettime(libc::CLOCK_MONOTONIC, &mut ts) };
+    (ts.tv_sec as u64)
+        .saturating_mul(1_000_000_000)
+        .saturating_add(ts.tv_nsec as u64)
+}

@@ -1,0 +1,314 @@
+//! Opening hde services with the agreed queue sizes and a layout check.
+//!
+//! Every process that opens a service (stages, clients, tools) must request
+//! the same [`ServiceSpec`], or iceoryx2 refuses the second opener. The specs
+//! live here, next to the payloads, so there is one source of truth.
+
+use core::fmt::Debug;
+
+use iceoryx2::node::Node;
+use iceoryx2::prelude::*;
+use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
+use iceoryx2::service::port_factory::{event, publish_subscribe};
+
+use crate::LAYOUT_VERSION;
+
+/// Attribute key under which every hde service stores its layout version.
+pub const LAYOUT_ATTRIBUTE: &str = "hde.layout_version";
+
+/// Queue sizes of one service. Shared memory per publisher is about
+/// `(max_subscribers × (buffer + borrowed) + history + max_loaned) × sample`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceSpec {
+    /// Publishers at once (the live one plus room for a restarting one).
+    pub max_publishers: usize,
+    /// Subscribers at once.
+    pub max_subscribers: usize,
+    /// Samples a late subscriber receives on connect.
+    pub history: usize,
+    /// Samples queued per subscriber before the oldest is overwritten.
+    pub buffer: usize,
+    /// Samples one subscriber may hold at once.
+    pub borrowed: usize,
+    /// Samples one publisher may have loaned at once.
+    pub max_loaned: usize,
+}
+
+/// `frames`: large samples; crop holds up to 3 while it waits for boxes.
+pub const FRAMES: ServiceSpec = ServiceSpec {
+    max_publishers: 2,
+    max_subscribers: 4,
+    history: 0,
+    buffer: 2,
+    borrowed: 3,
+    max_loaned: 2,
+};
+/// `detections`.
+pub const DETECTIONS: ServiceSpec = ServiceSpec {
+    max_publishers: 2,
+    max_subscribers: 4,
+    history: 0,
+    buffer: 8,
+    borrowed: 2,
+    max_loaned: 2,
+};
+/// `camera_pose`: the last pose is kept for late joiners (static cameras).
+pub const CAMERA_POSE: ServiceSpec = ServiceSpec {
+    max_publishers: 2,
+    max_subscribers: 4,
+    history: 1,
+    buffer: 32,
+    borrowed: 2,
+    max_loaned: 2,
+};
+/// `crops`.
+pub const CROPS: ServiceSpec = ServiceSpec {
+    max_publishers: 2,
+    max_subscribers: 3,
+    history: 0,
+    buffer: 2,
+    borrowed: 2,
+    max_loaned: 2,
+};
+/// `headings`.
+pub const HEADINGS: ServiceSpec = ServiceSpec {
+    max_publishers: 2,
+    max_subscribers: 4,
+    history: 0,
+    buffer: 8,
+    borrowed: 2,
+    max_loaned: 2,
+};
+/// `actor_pose`: many planner clients; the newest pose is kept as history.
+pub const ACTOR_POSE: ServiceSpec = ServiceSpec {
+    max_publishers: 2,
+    max_subscribers: 16,
+    history: 1,
+    buffer: 16,
+    borrowed: 2,
+    max_loaned: 2,
+};
+/// `stats`: one publisher per stage process.
+pub const STATS: ServiceSpec = ServiceSpec {
+    max_publishers: 16,
+    max_subscribers: 8,
+    history: 0,
+    buffer: 64,
+    borrowed: 2,
+    max_loaned: 2,
+};
+/// `ground_truth`.
+pub const GROUND_TRUTH: ServiceSpec = ServiceSpec {
+    max_publishers: 2,
+    max_subscribers: 4,
+    history: 0,
+    buffer: 64,
+    borrowed: 2,
+    max_loaned: 2,
+};
+
+/// A service could not be opened.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum OpenError {
+    /// The name is not a valid iceoryx2 service name.
+    #[error("{service:?} is not a valid service name")]
+    BadName {
+        /// The name.
+        service: String,
+    },
+    /// The service was created by a peer with another payload layout.
+    #[error(
+        "service {service:?} was created by a peer with payload layout version {theirs}, \
+         this build uses version {ours}; stop every hde process and client of this instance \
+         and start them from the same release"
+    )]
+    LayoutMismatch {
+        /// The service.
+        service: String,
+        /// [`LAYOUT_VERSION`] of this build.
+        ours: u32,
+        /// What the other peer stored, or "unknown".
+        theirs: String,
+    },
+    /// iceoryx2 refused for another reason.
+    #[error("cannot open {pattern} service {service:?}: {reason}")]
+    Iceoryx {
+        /// The service.
+        service: String,
+        /// "publish-subscribe" or "event".
+        pattern: &'static str,
+        /// iceoryx2's error.
+        reason: String,
+    },
+}
+
+fn service_name(name: &str) -> Result<ServiceName, OpenError> {
+    ServiceName::new(name).map_err(|_| OpenError::BadName {
+        service: name.to_owned(),
+    })
+}
+
+fn layout_verifier(name: &str) -> Result<AttributeVerifier, OpenError> {
+    let bad = |_| OpenError::BadName {
+        service: name.to_owned(),
+    };
+    let key = AttributeKey::new(LAYOUT_ATTRIBUTE.as_bytes()).map_err(bad)?;
+    let value = AttributeValue::new(LAYOUT_VERSION.to_string().as_bytes()).map_err(bad)?;
+    AttributeVerifier::new()
+        .require(&key, &value)
+        .map_err(|e| OpenError::Iceoryx {
+            service: name.to_owned(),
+            pattern: "publish-subscribe",
+            reason: format!("{e:?}"),
+        })
+}
+
+use iceoryx2::service::attribute::{AttributeKey, AttributeValue};
+
+/// The layout version stored by whoever created `name`, if readable.
+fn stored_layout<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    name: &ServiceName,
+    pattern: MessagingPattern,
+) -> String {
+    let Ok(key) = AttributeKey::new(LAYOUT_ATTRIBUTE.as_bytes()) else {
+        return "unknown".into();
+    };
+    match S::details(name, node.config(), pattern) {
+        Ok(Some(details)) => details
+            .static_details
+            .attributes()
+            .key_value(&key, 0)
+            .map(|v| v.to_string())
+            .unwrap_or_else(|| "none (not an hde service)".into()),
+        _ => "unknown".into(),
+    }
+}
+
+fn map_pubsub<S: iceoryx2::service::Service, T>(
+    node: &Node<S>,
+    name: &str,
+    sn: &ServiceName,
+    result: Result<T, PublishSubscribeOpenOrCreateError>,
+) -> Result<T, OpenError> {
+    match result {
+        Ok(f) => Ok(f),
+        Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            PublishSubscribeOpenError::IncompatibleAttributes
+            | PublishSubscribeOpenError::IncompatibleTypes,
+        )) => Err(OpenError::LayoutMismatch {
+            service: name.to_owned(),
+            ours: LAYOUT_VERSION,
+            theirs: stored_layout(node, sn, MessagingPattern::PublishSubscribe),
+        }),
+        Err(e) => Err(OpenError::Iceoryx {
+            service: name.to_owned(),
+            pattern: "publish-subscribe",
+            reason: format!("{e:?}"),
+        }),
+    }
+}
+
+macro_rules! configure {
+    ($builder:expr, $spec:expr) => {
+        $builder
+            .max_publishers($spec.max_publishers)
+            .max_subscribers($spec.max_subscribers)
+            .history_size($spec.history)
+            .subscriber_max_buffer_size($spec.buffer)
+            .subscriber_max_borrowed_samples($spec.borrowed)
+            .enable_safe_overflow(true)
+    };
+}
+
+/// Opens (or creates) the publish-subscribe service `name` for the
+/// fixed-size payload `P` with user header `H`, checking the layout version.
+pub fn pubsub_with_header<S, P, H>(
+    node: &Node<S>,
+    name: &str,
+    spec: &ServiceSpec,
+) -> Result<publish_subscribe::PortFactory<S, P, H>, OpenError>
+where
+    S: iceoryx2::service::Service,
+    P: Debug + ZeroCopySend + 'static,
+    H: Debug + ZeroCopySend + 'static,
+{
+    let sn = service_name(name)?;
+    let verifier = layout_verifier(name)?;
+    let builder = node
+        .service_builder(&sn)
+        .publish_subscribe::<P>()
+        .user_header::<H>();
+    let result = configure!(builder, spec).open_or_create_with_attributes(&verifier);
+    map_pubsub(node, name, &sn, result)
+}
+
+/// Opens (or creates) the publish-subscribe service `name` whose payload is
+/// a slice of `E` (frames: `[u8]`, crops: `[f32]`) with user header `H`,
+/// checking the layout version.
+pub fn pubsub_slice<S, E, H>(
+    node: &Node<S>,
+    name: &str,
+    spec: &ServiceSpec,
+) -> Result<publish_subscribe::PortFactory<S, [E], H>, OpenError>
+where
+    S: iceoryx2::service::Service,
+    E: Debug + ZeroCopySend + 'static,
+    H: Debug + ZeroCopySend + 'static,
+{
+    let sn = service_name(name)?;
+    let verifier = layout_verifier(name)?;
+    let builder = node
+        .service_builder(&sn)
+        .publish_subscribe::<[E]>()
+        .user_header::<H>();
+    let result = configure!(builder, spec).open_or_create_with_attributes(&verifier);
+    map_pubsub(node, name, &sn, result)
+}
+
+/// Opens (or creates) the publish-subscribe service `name` for a fixed-size
+/// payload `P` without user header.
+pub fn pubsub<P>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    spec: &ServiceSpec,
+) -> Result<publish_subscribe::PortFactory<ipc::Service, P, ()>, OpenError>
+where
+    P: Debug + ZeroCopySend + 'static,
+{
+    pubsub_with_header::<ipc::Service, P, ()>(node, name, spec)
+}
+
+/// Opens (or creates) the companion event service of the data service
+/// `name` (same name, event pattern); its listeners wake a `WaitSet` when a
+/// sample was sent.
+pub fn event<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    name: &str,
+    spec: &ServiceSpec,
+) -> Result<event::PortFactory<S>, OpenError> {
+    let sn = service_name(name)?;
+    let verifier = layout_verifier(name)?;
+    node.service_builder(&sn)
+        .event()
+        .max_notifiers(spec.max_publishers + spec.max_subscribers)
+        .max_listeners(spec.max_subscribers + 1)
+        .open_or_create_with_attributes(&verifier)
+        .map_err(|e| match e {
+            EventOpenOrCreateError::EventOpenError(
+                iceoryx2::service::builder::event::EventOpenError::IncompatibleAttributes,
+            ) => OpenError::LayoutMismatch {
+                service: name.to_owned(),
+                ours: LAYOUT_VERSION,
+                theirs: stored_layout(node, &sn, MessagingPattern::Event),
+            },
+            e => OpenError::Iceoryx {
+                service: name.to_owned(),
+                pattern: "event",
+                reason: format!("{e:?}"),
+            },
+        })
+}
