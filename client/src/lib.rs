@@ -1,1 +1,281 @@
-pub fn x() {}
+//! Client library for the drone's motion planner: subscribe to the actor
+//! poses that hde publishes, with the newest value at hand, blocking waits
+//! with a timeout, and staleness (how old the newest pose is, and whether the
+//! pipeline is alive at all).
+//!
+//! ```no_run
+//! use std::time::Duration;
+//! use hde_client::{Health, PoseSubscriber};
+//!
+//! let mut poses = PoseSubscriber::builder().prefix("hde").create()?;
+//! loop {
+//!     match poses.wait(Duration::from_millis(100))? {
+//!         Some(p) if p.is_valid() => println!("actor at ({:.2}, {:.2}) facing {:.2} rad", p.x, p.y, p.theta_world),
+//!         Some(p) => println!("frame {} gave no pose (status {:#x})", p.meta.seq, p.status),
+//!         None => {}
+//!     }
+//!     if let Health::Stale { age } | Health::PipelineDown { age: Some(age) } = poses.health() {
+//!         eprintln!("no fresh pose for {age:?}: hold position");
+//!     }
+//! }
+//! # Ok::<(), hde_client::ClientError>(())
+//! ```
+//!
+//! A [`PoseSubscriber`] owns iceoryx2 ports, which are bound to the thread
+//! that created them: create it on the planner thread that reads it.
+
+use std::time::Duration;
+
+use hde_shm_types::open::{self, OpenError};
+use hde_shm_types::{monotonic_ns, ActorPose, ServiceNames};
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+
+pub use hde_shm_types::{pose_status, ActorPose as Pose};
+
+/// The client could not connect or read.
+#[derive(Debug, thiserror::Error)]
+pub enum ClientError {
+    /// The instance prefix is invalid.
+    #[error(transparent)]
+    Name(#[from] hde_shm_types::NameError),
+    /// The service could not be opened (includes layout mismatches with the
+    /// running daemon).
+    #[error(transparent)]
+    Open(#[from] OpenError),
+    /// iceoryx2 refused to create a node or port.
+    #[error("cannot create {what}: {reason}")]
+    Port {
+        /// "node", "subscriber" or "listener".
+        what: &'static str,
+        /// iceoryx2's error.
+        reason: String,
+    },
+    /// Receiving failed.
+    #[error("cannot receive poses: {0}")]
+    Receive(String),
+}
+
+/// Builder of a [`PoseSubscriber`].
+#[derive(Debug, Clone)]
+pub struct PoseSubscriberBuilder {
+    prefix: String,
+    iceoryx2_prefix: String,
+    stale_after: Duration,
+}
+
+impl Default for PoseSubscriberBuilder {
+    fn default() -> Self {
+        PoseSubscriberBuilder {
+            prefix: "hde".into(),
+            iceoryx2_prefix: String::new(),
+            stale_after: Duration::from_millis(200),
+        }
+    }
+}
+
+impl PoseSubscriberBuilder {
+    /// Instance prefix of the daemon (`[instance] prefix`, default `hde`).
+    pub fn prefix(mut self, prefix: &str) -> Self {
+        self.prefix = prefix.to_owned();
+        self
+    }
+
+    /// iceoryx2 file prefix of the daemon (`[instance] iceoryx2_prefix`;
+    /// empty = iceoryx2's default).
+    pub fn iceoryx2_prefix(mut self, prefix: &str) -> Self {
+        self.iceoryx2_prefix = prefix.to_owned();
+        self
+    }
+
+    /// Age beyond which the newest pose counts as stale (default 200 ms,
+    /// six frames at 30 fps).
+    pub fn stale_after(mut self, age: Duration) -> Self {
+        self.stale_after = age;
+        self
+    }
+
+    /// Connects to `<prefix>/actor_pose`. Works before the daemon runs: the
+    /// subscriber connects when the daemon's publisher appears.
+    pub fn create(self) -> Result<PoseSubscriber, ClientError> {
+        let names = ServiceNames::new(&self.prefix)?;
+        let iox = open::iceoryx2_config(&self.iceoryx2_prefix)?;
+        let node = NodeBuilder::new()
+            .config(&iox)
+            .create::<ipc::Service>()
+            .map_err(|e| ClientError::Port {
+                what: "node",
+                reason: format!("{e:?}"),
+            })?;
+        let name = names.actor_pose();
+        let service = open::pubsub::<ActorPose>(&node, &name, &open::ACTOR_POSE)?;
+        let subscriber = service
+            .subscriber_builder()
+            .create()
+            .map_err(|e| ClientError::Port {
+                what: "subscriber",
+                reason: format!("{e:?}"),
+            })?;
+        let listener = open::event(&node, &name, &open::ACTOR_POSE)?
+            .listener_builder()
+            .create()
+            .map_err(|e| ClientError::Port {
+                what: "listener",
+                reason: format!("{e:?}"),
+            })?;
+        Ok(PoseSubscriber {
+            subscriber,
+            listener,
+            service,
+            latest: None,
+            received: 0,
+            stale_after: self.stale_after,
+            _node: node,
+        })
+    }
+}
+
+/// How fresh the pose stream is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Health {
+    /// The newest pose is younger than the staleness limit.
+    Fresh {
+        /// Its age (capture → now).
+        age: Duration,
+    },
+    /// A pose stream exists but the newest pose is too old (a stage may be
+    /// restarting, or the actor left the view).
+    Stale {
+        /// Its age.
+        age: Duration,
+    },
+    /// Connected, no pose received yet.
+    NoPoseYet,
+    /// No daemon publishes poses (not running, or its raycast stage died).
+    PipelineDown {
+        /// Age of the last pose seen, if any.
+        age: Option<Duration>,
+    },
+}
+
+/// Subscriber to the actor poses of one hde instance.
+pub struct PoseSubscriber {
+    subscriber: Subscriber<ipc::Service, ActorPose, ()>,
+    listener: Listener<ipc::Service>,
+    service: PubSubFactory<ipc::Service, ActorPose, ()>,
+    latest: Option<ActorPose>,
+    received: u64,
+    stale_after: Duration,
+    _node: Node<ipc::Service>,
+}
+
+impl PoseSubscriber {
+    /// A builder with the defaults (prefix `hde`, stale after 200 ms).
+    pub fn builder() -> PoseSubscriberBuilder {
+        PoseSubscriberBuilder::default()
+    }
+
+    /// Takes every pose that arrived; returns the newest of them.
+    fn drain(&mut self) -> Result<Option<ActorPose>, ClientError> {
+        let mut newest = None;
+        while let Some(s) = self
+            .subscriber
+            .receive()
+            .map_err(|e| ClientError::Receive(format!("{e:?}")))?
+        {
+            newest = Some(*s.payload());
+            self.received += 1;
+        }
+        if newest.is_some() {
+            self.latest = newest;
+        }
+        Ok(newest)
+    }
+
+    /// The newest pose received so far (valid or flagged), without waiting.
+    pub fn latest(&mut self) -> Result<Option<ActorPose>, ClientError> {
+        self.drain()?;
+        Ok(self.latest)
+    }
+
+    /// Waits up to `timeout` for a new pose and returns the newest one that
+    /// arrived (older ones queued meanwhile are skipped: a planner wants the
+    /// present). `None` on timeout.
+    pub fn wait(&mut self, timeout: Duration) -> Result<Option<ActorPose>, ClientError> {
+        if let Some(p) = self.drain()? {
+            return Ok(Some(p));
+        }
+        let deadline = monotonic_ns().saturating_add(timeout.as_nanos() as u64);
+        loop {
+            let now = monotonic_ns();
+            if now >= deadline {
+                return Ok(None);
+            }
+            self.listener
+                .timed_wait(|_| {}, Duration::from_nanos(deadline - now))
+                .map_err(|e| ClientError::Receive(format!("{e:?}")))?;
+            if let Some(p) = self.drain()? {
+                return Ok(Some(p));
+            }
+        }
+    }
+
+    /// Waits up to `timeout` for the next pose, returning every pose in
+    /// order (none skipped), for recorders and tests.
+    pub fn wait_each(&mut self, timeout: Duration) -> Result<Option<ActorPose>, ClientError> {
+        let deadline = monotonic_ns().saturating_add(timeout.as_nanos() as u64);
+        loop {
+            if let Some(s) = self
+                .subscriber
+                .receive()
+                .map_err(|e| ClientError::Receive(format!("{e:?}")))?
+            {
+                let p = *s.payload();
+                self.received += 1;
+                self.latest = Some(p);
+                return Ok(Some(p));
+            }
+            let now = monotonic_ns();
+            if now >= deadline {
+                return Ok(None);
+            }
+            self.listener
+                .timed_wait(|_| {}, Duration::from_nanos(deadline - now))
+                .map_err(|e| ClientError::Receive(format!("{e:?}")))?;
+        }
+    }
+
+    /// Age of the newest pose: now − its capture time.
+    pub fn age(&self) -> Option<Duration> {
+        self.latest
+            .map(|p| Duration::from_nanos(monotonic_ns().saturating_sub(p.meta.capture_ns)))
+    }
+
+    /// Whether a daemon currently publishes poses on this instance.
+    pub fn pipeline_alive(&self) -> bool {
+        self.service.dynamic_config().number_of_publishers() > 0
+    }
+
+    /// Pose samples taken from the stream so far (including ones
+    /// [`wait`](Self::wait) skipped as outdated).
+    pub fn received(&self) -> u64 {
+        self.received
+    }
+
+    /// Freshness of the stream right now.
+    pub fn health(&mut self) -> Health {
+        // A failed drain leaves the last known pose; health still answers.
+        let _ = self.drain();
+        let age = self.age();
+        if !self.pipeline_alive() {
+            return Health::PipelineDown { age };
+        }
+        match age {
+            None => Health::NoPoseYet,
+            Some(a) if a <= self.stale_after => Health::Fresh { age: a },
+            Some(a) => Health::Stale { age: a },
+        }
+    }
+}

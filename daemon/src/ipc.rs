@@ -43,26 +43,27 @@ fn port_err(what: &'static str, service: &str, e: impl Debug) -> IpcError {
     }
 }
 
-/// iceoryx2 configuration of an instance: the global default with the
-/// instance's file prefix, if one is configured.
+/// iceoryx2 configuration of an instance (see [`open::iceoryx2_config`]).
 pub fn iceoryx2_config(iceoryx2_prefix: &str) -> Result<iceoryx2::config::Config, IpcError> {
-    let mut cfg = iceoryx2::config::Config::global_config().clone();
-    if !iceoryx2_prefix.is_empty() {
-        cfg.global.prefix = FileName::new(iceoryx2_prefix.as_bytes())
-            .map_err(|e| port_err("node", iceoryx2_prefix, e))?;
-    }
-    Ok(cfg)
+    Ok(open::iceoryx2_config(iceoryx2_prefix)?)
 }
 
 /// Creates the node of one process of an instance, named `<prefix>/<role>`.
+///
+/// Stage nodes do not clean dead nodes when they are destroyed: when the
+/// supervisor dies, all stages exit at once, and concurrent cleaners can
+/// leave a half-removed node behind. The supervisor cleans before every
+/// (re)start and at shutdown instead.
 pub fn node(cfg: &Config, role: &str) -> Result<Node<Svc>, IpcError> {
     let names = ServiceNames::new(&cfg.instance.prefix)
         .map_err(|e| port_err("node", &cfg.instance.prefix, e))?;
     let node_name = names.node(role);
     let name = NodeName::new(&node_name).map_err(|e| port_err("node", &node_name, e))?;
+    let mut iox = iceoryx2_config(&cfg.instance.iceoryx2_prefix)?;
+    iox.global.node.cleanup_dead_nodes_on_destruction = false;
     NodeBuilder::new()
         .name(&name)
-        .config(&iceoryx2_config(&cfg.instance.iceoryx2_prefix)?)
+        .config(&iox)
         .create::<Svc>()
         .map_err(|e| port_err("node", &node_name, e))
 }

@@ -162,6 +162,7 @@ fn run(args: RunArgs) -> Result<()> {
 }
 
 fn stage(args: StageArgs) -> Result<()> {
+    stages::block_termination();
     let cfg = load_config(&args.common)?;
     let Some(stage) = Stage::from_name(&args.name) else {
         bail!(

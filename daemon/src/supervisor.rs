@@ -113,8 +113,11 @@ impl StatsBook {
     }
 }
 
-/// Removes the iceoryx2 resources of dead nodes of this instance; returns how
-/// many were cleaned. Fails if a live supervisor owns the prefix.
+/// Removes the iceoryx2 resources of dead nodes in the instance's iceoryx2
+/// domain; returns how many were cleaned. Every dead node is cleaned, not
+/// only this instance's: a node whose process died (possibly while itself
+/// cleaning, which leaves it without details) is the survivors' to remove.
+/// Fails if a live supervisor owns the prefix.
 pub fn clean_dead_nodes(cfg: &Config, check_supervisor: bool) -> Result<usize, SupervisorError> {
     let iox = ipc::iceoryx2_config(&cfg.instance.iceoryx2_prefix)?;
     let names = ServiceNames::new(&cfg.instance.prefix).map_err(|e| SupervisorError::Spawn {
@@ -122,33 +125,23 @@ pub fn clean_dead_nodes(cfg: &Config, check_supervisor: bool) -> Result<usize, S
         reason: e.to_string(),
     })?;
     let supervisor_name = names.node("supervisor");
-    let mut cleaned = 0;
-    let mut alive_supervisor = None;
     let me = std::process::id() as i32;
-    let _ = Node::<Svc>::list(&iox, |state| {
-        match state {
-            NodeState::Dead(view) => {
-                let ours = view
-                    .details()
-                    .as_ref()
-                    .is_some_and(|d| names.owns(&d.name().to_string()));
-                if ours && view.try_remove_stale_resources().is_ok() {
-                    cleaned += 1;
-                }
-            }
-            NodeState::Alive(view) => {
+    // First look, touch nothing: a live supervisor owns the domain's
+    // clean-up (a node still being created can look dead from outside).
+    if check_supervisor {
+        let mut alive_supervisor = None;
+        let _ = Node::<Svc>::list(&iox, |state| {
+            if let NodeState::Alive(view) = &state {
                 if let Some(d) = view.details() {
                     let pid = d.process_id().value();
                     if d.name().to_string() == supervisor_name && pid != me {
                         alive_supervisor = Some(pid);
+                        return CallbackProgression::Stop;
                     }
                 }
             }
-            _ => {}
-        }
-        CallbackProgression::Continue
-    });
-    if check_supervisor {
+            CallbackProgression::Continue
+        });
         if let Some(pid) = alive_supervisor {
             return Err(SupervisorError::AlreadyRunning {
                 pid,
@@ -156,6 +149,15 @@ pub fn clean_dead_nodes(cfg: &Config, check_supervisor: bool) -> Result<usize, S
             });
         }
     }
+    let mut cleaned = 0;
+    let _ = Node::<Svc>::list(&iox, |state| {
+        if let NodeState::Dead(view) = state {
+            if view.try_remove_stale_resources().is_ok() {
+                cleaned += 1;
+            }
+        }
+        CallbackProgression::Continue
+    });
     Ok(cleaned)
 }
 
@@ -243,6 +245,16 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
                 nix::unistd::setpgid(Pid::from_raw(0), Pid::from_raw(0))?;
                 // Stop with the supervisor, even if it is SIGKILLed.
                 nix::sys::prctl::set_pdeathsig(Signal::SIGTERM)?;
+                // Start with SIGINT/SIGTERM blocked (the mask survives exec);
+                // the stage unblocks them once iceoryx2 handles them.
+                let mut set = nix::sys::signal::SigSet::empty();
+                set.add(Signal::SIGINT);
+                set.add(Signal::SIGTERM);
+                nix::sys::signal::sigprocmask(
+                    nix::sys::signal::SigmaskHow::SIG_BLOCK,
+                    Some(&set),
+                    None,
+                )?;
                 Ok(())
             });
         }
@@ -302,8 +314,17 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
                 });
             }
             if interrupted || t0.elapsed() > start_timeout {
-                let _ = child.kill();
-                let _ = child.wait();
+                // SIGTERM, not SIGKILL: the stage holds the request until
+                // its node and ports are complete, then exits cleanly.
+                procs.push(Proc {
+                    stage,
+                    child: Some(child),
+                    started: t0,
+                    restarts: 0,
+                    backoff: min_backoff,
+                    restart_at: None,
+                    finished: false,
+                });
                 stop_all(&mut procs, cfg);
                 if interrupted {
                     return Ok(rec.summary(0, 0, 0));

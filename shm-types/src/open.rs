@@ -110,6 +110,22 @@ pub const GROUND_TRUTH: ServiceSpec = ServiceSpec {
     max_loaned: 2,
 };
 
+/// iceoryx2 configuration of an instance: the global default with the
+/// file prefix `iceoryx2_prefix` (empty keeps iceoryx2's default, `iox2_`).
+/// A private prefix isolates an instance's files in `/dev/shm` and
+/// `/tmp/iceoryx2` (tests use one each); every process and client of the
+/// instance must use the same.
+pub fn iceoryx2_config(iceoryx2_prefix: &str) -> Result<iceoryx2::config::Config, OpenError> {
+    let mut cfg = iceoryx2::config::Config::global_config().clone();
+    if !iceoryx2_prefix.is_empty() {
+        cfg.global.prefix =
+            FileName::new(iceoryx2_prefix.as_bytes()).map_err(|_| OpenError::BadName {
+                service: iceoryx2_prefix.to_owned(),
+            })?;
+    }
+    Ok(cfg)
+}
+
 /// A service could not be opened.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum OpenError {

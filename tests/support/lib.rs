@@ -1,1 +1,314 @@
+//! Helpers for the multi-process tests: a private hde instance per test
+//! (unique service prefix and iceoryx2 file prefix, so parallel tests never
+//! collide), the real `hde` binary, and the check that nothing is left in
+//! `/dev/shm` or `/tmp/iceoryx2` afterwards.
+//!
+//! The binaries are the ones `make test` builds (`cargo build --release
+//! --bins --examples`) next to the test executable.
 
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Output, Stdio};
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::time::{Duration, Instant};
+
+use hde_shm_types::open;
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+
+/// The build's output folder (`target/<profile>`).
+pub fn target_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable path");
+    // target/<profile>/deps/<test>-<hash>
+    exe.parent()
+        .and_then(Path::parent)
+        .expect("test executable lives in target/<profile>/deps")
+        .to_path_buf()
+}
+
+/// Path of a built binary; panics with the command that builds it.
+pub fn binary(rel: &str) -> PathBuf {
+    let p = target_dir().join(rel);
+    assert!(
+        p.is_file(),
+        "{} is missing: run `make test` (or `cargo build --release --workspace --bins --examples`) first",
+        p.display()
+    );
+    p
+}
+
+/// The `hde` binary.
+pub fn hde() -> PathBuf {
+    binary("hde")
+}
+
+/// The repository root.
+pub fn repo_root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("tests/ lives in the repository")
+        .to_path_buf()
+}
+
+static COUNTER: AtomicU32 = AtomicU32::new(0);
+
+/// One private hde instance.
+pub struct Instance {
+    /// Service-name prefix.
+    pub prefix: String,
+    /// iceoryx2 file prefix (a private iceoryx2 domain).
+    pub iox_prefix: String,
+    /// Config file of the instance.
+    pub config: PathBuf,
+    dir: PathBuf,
+}
+
+impl Instance {
+    /// A new instance whose config has `extra` TOML appended (sections
+    /// other than `[instance]`).
+    pub fn new(tag: &str, extra: &str) -> Instance {
+        let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+        let pid = std::process::id();
+        let prefix = format!("t{pid}_{n}_{tag}");
+        let iox_prefix = format!("hdet{pid}x{n}_");
+        let dir = std::env::temp_dir().join(format!("hde-test-{pid}-{n}"));
+        std::fs::create_dir_all(&dir).expect("temp dir");
+        let config = dir.join("hde.toml");
+        let text = format!(
+            "[instance]\nprefix = \"{prefix}\"\niceoryx2_prefix = \"{iox_prefix}\"\n\n\
+             [supervisor]\nrestart_backoff_min_ms = 50\n\n{extra}"
+        );
+        std::fs::write(&config, text).expect("write config");
+        Instance {
+            prefix,
+            iox_prefix,
+            config,
+            dir,
+        }
+    }
+
+    /// `hde <args> --config <this instance's config>` as a command, run from
+    /// the repository root (so the model and runtime are found there).
+    pub fn hde(&self, args: &[&str]) -> Command {
+        let mut c = Command::new(hde());
+        c.args(args)
+            .arg("--config")
+            .arg(&self.config)
+            .current_dir(repo_root())
+            .env_remove("HDE_CONFIG_TOML")
+            .env_remove("HDE_CONFIG");
+        c
+    }
+
+    /// Runs `hde run --frames N` to completion.
+    pub fn run_frames(&self, frames: u64, extra_args: &[&str]) -> (serde_json::Value, Output) {
+        let n = frames.to_string();
+        let mut args = vec!["run", "--quiet", "--frames", &n];
+        args.extend_from_slice(extra_args);
+        let out = self
+            .hde(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .output()
+            .expect("start hde run");
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(
+            out.status.success(),
+            "hde run failed: {}\nstdout:\n{stdout}\nstderr:\n{}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let last = stdout.lines().last().unwrap_or_default();
+        let json = serde_json::from_str(last)
+            .unwrap_or_else(|e| panic!("last line {last:?} is not JSON: {e}"));
+        (json, out)
+    }
+
+    /// Starts `hde run` (no frame limit) in the background.
+    pub fn spawn_run(&self, extra_args: &[&str]) -> Child {
+        let mut args = vec!["run", "--quiet"];
+        args.extend_from_slice(extra_args);
+        self.hde(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("start hde run")
+    }
+
+    /// The iceoryx2 configuration of this instance's domain.
+    pub fn iox_config(&self) -> iceoryx2::config::Config {
+        open::iceoryx2_config(&self.iox_prefix).expect("iceoryx2 config")
+    }
+
+    /// Pid of the live process whose node is `<prefix>/<role>`.
+    pub fn pid_of(&self, role: &str) -> Option<i32> {
+        let name = format!("{}/{role}", self.prefix);
+        let mut pid = None;
+        let _ = Node::<ipc::Service>::list(&self.iox_config(), |s| {
+            if let NodeState::Alive(v) = s {
+                if let Some(d) = v.details() {
+                    if d.name().to_string() == name {
+                        pid = Some(d.process_id().value());
+                        return CallbackProgression::Stop;
+                    }
+                }
+            }
+            CallbackProgression::Continue
+        });
+        pid
+    }
+
+    /// Waits until `role`'s node is alive with a pid other than `not`.
+    pub fn wait_pid(&self, role: &str, not: Option<i32>, timeout: Duration) -> Option<i32> {
+        let t0 = Instant::now();
+        while t0.elapsed() < timeout {
+            if let Some(p) = self.pid_of(role).filter(|&p| Some(p) != not) {
+                return Some(p);
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        None
+    }
+
+    /// Files of this instance's iceoryx2 domain still on disk, other than
+    /// iceoryx2's persistent per-domain node counter (`*.global_mgmt`).
+    pub fn leftovers(&self) -> Vec<PathBuf> {
+        let mut found = Vec::new();
+        for dir in [
+            "/dev/shm",
+            "/tmp/iceoryx2",
+            "/tmp/iceoryx2/nodes",
+            "/tmp/iceoryx2/services",
+        ] {
+            let Ok(rd) = std::fs::read_dir(dir) else {
+                continue;
+            };
+            for e in rd.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name.contains(&self.iox_prefix) && !name.ends_with(".global_mgmt") {
+                    found.push(e.path());
+                }
+            }
+        }
+        // Node directories are named by node id: check their contents too.
+        if let Ok(rd) = std::fs::read_dir("/tmp/iceoryx2/nodes") {
+            for e in rd.flatten() {
+                if let Ok(inner) = std::fs::read_dir(e.path()) {
+                    for f in inner.flatten() {
+                        if f.file_name().to_string_lossy().contains(&self.iox_prefix) {
+                            found.push(f.path());
+                        }
+                    }
+                }
+            }
+        }
+        found
+    }
+
+    /// Services of this instance that still exist.
+    pub fn remaining_services(&self) -> Vec<String> {
+        let mut left = Vec::new();
+        let _ = <ipc::Service as iceoryx2::service::Service>::list(&self.iox_config(), |s| {
+            left.push(s.static_details.name().to_string());
+            CallbackProgression::Continue
+        });
+        left
+    }
+
+    /// `(node id, name)` of the live nodes of the domain.
+    pub fn node_ids(&self) -> Vec<(String, String)> {
+        let mut v = Vec::new();
+        let _ = Node::<ipc::Service>::list(&self.iox_config(), |s| {
+            if let NodeState::Alive(n) = &s {
+                let name = n
+                    .details()
+                    .as_ref()
+                    .map(|d| d.name().to_string())
+                    .unwrap_or_default();
+                v.push((format!("{}", n.id().value()), name));
+            }
+            CallbackProgression::Continue
+        });
+        v
+    }
+
+    /// Every node of the domain as `(state, name)`, for failure messages.
+    pub fn node_states(&self) -> Vec<(String, String)> {
+        let mut v = Vec::new();
+        let _ = Node::<ipc::Service>::list(&self.iox_config(), |s| {
+            let (k, name) = match &s {
+                NodeState::Alive(n) => {
+                    ("alive", n.details().as_ref().map(|d| d.name().to_string()))
+                }
+                NodeState::Dead(n) => ("dead", n.details().as_ref().map(|d| d.name().to_string())),
+                NodeState::Inaccessible(_) => ("inaccessible", None),
+                NodeState::Undefined(_) => ("undefined", None),
+            };
+            v.push((k.to_owned(), name.unwrap_or_default()));
+            CallbackProgression::Continue
+        });
+        v
+    }
+
+    /// Asserts nothing of the instance is left, then removes the domain's
+    /// node counter (no process of this private domain runs any more).
+    pub fn assert_clean(&self) {
+        let services = self.remaining_services();
+        assert!(services.is_empty(), "services left behind: {services:?}");
+        let files = self.leftovers();
+        assert!(
+            files.is_empty(),
+            "files left behind: {files:?}; nodes: {:?}",
+            self.node_states()
+        );
+    }
+}
+
+impl Drop for Instance {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+        if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+            for e in rd.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if name.starts_with(&self.iox_prefix) && name.ends_with(".global_mgmt") {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+    }
+}
+
+/// Sends `sig` to `pid`.
+pub fn signal(pid: i32, sig: nix::sys::signal::Signal) {
+    nix::sys::signal::kill(nix::unistd::Pid::from_raw(pid), sig).expect("signal");
+}
+
+/// Waits for a child with a timeout; kills it on timeout and panics.
+pub fn wait_with_timeout(child: &mut Child, timeout: Duration) -> std::process::ExitStatus {
+    let t0 = Instant::now();
+    loop {
+        if let Some(s) = child.try_wait().expect("wait") {
+            return s;
+        }
+        if t0.elapsed() > timeout {
+            let _ = child.kill();
+            let _ = child.wait();
+            panic!("process did not exit within {timeout:?}");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// Reads the last line of a finished child's stdout as JSON.
+pub fn last_json_line(child: &mut Child) -> serde_json::Value {
+    use std::io::Read;
+    let mut s = String::new();
+    child
+        .stdout
+        .take()
+        .expect("stdout piped")
+        .read_to_string(&mut s)
+        .expect("read stdout");
+    let last = s.lines().last().unwrap_or_default().to_owned();
+    serde_json::from_str(&last)
+        .unwrap_or_else(|e| panic!("last line {last:?} is not JSON: {e}\n{s}"))
+}

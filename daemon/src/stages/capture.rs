@@ -49,6 +49,7 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
 
     let ws = waitset()?;
     let tick = ws.attach_interval(STATS_PERIOD).map_err(ws_err)?;
+    super::accept_termination(&ws);
     let period_ns = (1e9 / cfg.source.fps).round() as u64;
     let start = monotonic_ns();
     let epoch = epoch_ns.filter(|&e| e <= start).unwrap_or(start);

@@ -41,6 +41,7 @@ pub fn run(cfg: &Config) -> Result<StageExit, StageError> {
     let frames_guard = ws.attach_notification(&frames.listener).map_err(ws_err)?;
     let dets_guard = ws.attach_notification(&dets.listener).map_err(ws_err)?;
     let tick = ws.attach_interval(STATS_PERIOD).map_err(ws_err)?;
+    super::accept_termination(&ws);
     let limits = BoxLimits {
         min_box_px: cfg.crop.min_box_px,
         max_box_frames: cfg.crop.max_box_frames,

@@ -42,6 +42,7 @@ pub fn run(
     let ws = waitset()?;
     let guard = ws.attach_notification(&crops.listener).map_err(ws_err)?;
     let tick = ws.attach_interval(STATS_PERIOD).map_err(ws_err)?;
+    super::accept_termination(&ws);
     stats.publish(StageState::Running);
     loop {
         let mut wake = false;

@@ -130,6 +130,38 @@ impl SeqTracker {
     }
 }
 
+/// Blocks SIGINT and SIGTERM in this thread (and in processes it spawns).
+/// A stage starts with them blocked, so a stop request during start-up
+/// cannot kill it half-way through creating its node and ports; see
+/// [`accept_termination`].
+pub fn block_termination() {
+    let mut set = nix::sys::signal::SigSet::empty();
+    set.add(nix::sys::signal::Signal::SIGINT);
+    set.add(nix::sys::signal::Signal::SIGTERM);
+    // Failure leaves the default disposition, which is what we had before.
+    let _ = nix::sys::signal::pthread_sigmask(
+        nix::sys::signal::SigmaskHow::SIG_BLOCK,
+        Some(&set),
+        None,
+    );
+}
+
+/// Installs iceoryx2's termination handler (by one non-blocking wait) and
+/// unblocks SIGINT/SIGTERM: a request that arrived during start-up is
+/// delivered now and makes the next wait return, so the stage stops cleanly.
+pub(crate) fn accept_termination(ws: &WaitSet<Svc>) {
+    let _ =
+        ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO);
+    let mut set = nix::sys::signal::SigSet::empty();
+    set.add(nix::sys::signal::Signal::SIGINT);
+    set.add(nix::sys::signal::Signal::SIGTERM);
+    let _ = nix::sys::signal::pthread_sigmask(
+        nix::sys::signal::SigmaskHow::SIG_UNBLOCK,
+        Some(&set),
+        None,
+    );
+}
+
 /// Runs one wait of a stage's WaitSet; `Ok(false)` when a termination
 /// signal arrived.
 pub(crate) fn wait_once<F: FnMut(WaitSetAttachmentId<Svc>) -> CallbackProgression>(

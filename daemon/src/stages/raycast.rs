@@ -225,6 +225,7 @@ pub fn run(cfg: &Config) -> Result<StageExit, StageError> {
     let hg = ws.attach_notification(&headings.listener).map_err(ws_err)?;
     let cg = ws.attach_notification(&cam_in.listener).map_err(ws_err)?;
     let tick = ws.attach_interval(STATS_PERIOD).map_err(ws_err)?;
+    super::accept_termination(&ws);
     let tol_ns = (cfg.raycast.pose_tolerance_ms * 1e6) as u64;
     let mut poses = PoseBuffer::default();
     let mut velocity = VelocityFilter::default();

@@ -1,0 +1,197 @@
+//! Crashes and bad configuration: a killed stage is restarted and poses
+//! resume; errors are clear; nothing is left behind.
+
+use std::time::{Duration, Instant};
+
+use hde_client::{Health, PoseSubscriber};
+use hde_integration_tests::{last_json_line, signal, wait_with_timeout, Instance};
+use hde_shm_types::monotonic_ns;
+use nix::sys::signal::Signal;
+
+#[test]
+fn sigkill_of_each_stage_is_survived_and_poses_resume_within_a_second() {
+    // A restart back-off longer than the staleness limit makes the gap
+    // visible to the client every time.
+    let inst = Instance::new("kill", "[supervisor]\nrestart_backoff_min_ms = 250\n");
+    // The instance's own [supervisor] table is replaced by this one.
+    let text = std::fs::read_to_string(&inst.config)
+        .unwrap()
+        .replace("[supervisor]\nrestart_backoff_min_ms = 50\n\n", "");
+    std::fs::write(&inst.config, text).unwrap();
+    let mut run = inst.spawn_run(&[]);
+    let mut client = PoseSubscriber::builder()
+        .prefix(&inst.prefix)
+        .iceoryx2_prefix(&inst.iox_prefix)
+        .stale_after(Duration::from_millis(150))
+        .create()
+        .expect("client");
+    let first = wait_valid(&mut client, Duration::from_secs(30)).expect("first pose");
+    let mut last_seq = first.meta.seq;
+    let mut worst = Duration::ZERO;
+    for stage in ["capture", "crop", "infer", "raycast"] {
+        let pid = inst
+            .pid_of(stage)
+            .unwrap_or_else(|| panic!("{stage} not running"));
+        // Poses are flowing before the kill.
+        let p = wait_valid(&mut client, Duration::from_secs(5)).expect("poses before kill");
+        assert!(p.meta.seq > last_seq);
+        let killed_at = monotonic_ns();
+        let t0 = Instant::now();
+        signal(pid, Signal::SIGKILL);
+        let mut saw_stale = false;
+        let resumed = loop {
+            assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "no pose 10 s after killing {stage}"
+            );
+            match client.wait_each(Duration::from_millis(20)).expect("client") {
+                Some(p) if p.is_valid() && p.meta.capture_ns > killed_at => break p,
+                _ => {}
+            }
+            if matches!(
+                client.health(),
+                Health::Stale { .. } | Health::PipelineDown { .. }
+            ) {
+                saw_stale = true;
+            }
+        };
+        let gap = t0.elapsed();
+        worst = worst.max(gap);
+        assert!(
+            gap < Duration::from_secs(1),
+            "poses resumed {gap:?} after killing {stage}"
+        );
+        assert!(
+            saw_stale,
+            "the client never saw the {stage} gap as staleness"
+        );
+        assert!(
+            resumed.meta.seq > last_seq,
+            "seq went backwards after restarting {stage}"
+        );
+        last_seq = resumed.meta.seq;
+        let new_pid = inst.wait_pid(stage, Some(pid), Duration::from_secs(5));
+        assert!(new_pid.is_some(), "{stage} was not restarted");
+        eprintln!("{stage}: killed pid {pid}, poses resumed after {gap:?}");
+    }
+    eprintln!("worst resume time {worst:?}");
+    drop(client);
+    signal(run.id() as i32, Signal::SIGTERM);
+    assert!(wait_with_timeout(&mut run, Duration::from_secs(20)).success());
+    let s = last_json_line(&mut run);
+    assert_eq!(s["restarts"], 4, "{s}");
+    inst.assert_clean();
+}
+
+fn wait_valid(c: &mut PoseSubscriber, timeout: Duration) -> Option<hde_client::Pose> {
+    let t0 = Instant::now();
+    while t0.elapsed() < timeout {
+        if let Some(p) = c.wait(Duration::from_millis(50)).expect("client") {
+            if p.is_valid() {
+                return Some(p);
+            }
+        }
+    }
+    None
+}
+
+#[test]
+fn sources_of_later_releases_fail_with_a_clear_message() {
+    let inst = Instance::new("src", "");
+    for source in ["file:/nonexistent.avi", "gst:videotestsrc", "images:/tmp"] {
+        let out = inst
+            .hde(&["run", "--frames", "10", "--source", source])
+            .output()
+            .unwrap();
+        assert!(!out.status.success(), "{source} accepted");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("not yet supported"), "{source}: {err}");
+    }
+    let out = inst
+        .hde(&["run", "--frames", "10", "--source", "ftp:x"])
+        .output()
+        .unwrap();
+    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown source"));
+    inst.assert_clean();
+}
+
+#[test]
+fn a_missing_model_is_refused_before_anything_starts() {
+    let inst = Instance::new("nomodel", "");
+    let out = inst
+        .hde(&[
+            "run",
+            "--frames",
+            "10",
+            "--model",
+            "/nonexistent/model.onnx",
+        ])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("model not found") && err.contains("/nonexistent/model.onnx"),
+        "{err}"
+    );
+    inst.assert_clean();
+}
+
+#[test]
+fn an_invalid_config_names_the_key() {
+    let inst = Instance::new("badcfg", "[source]\nfps = -1\n");
+    let out = inst.hde(&["run", "--frames", "10"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("`source.fps` = -1"), "{err}");
+}
+
+#[test]
+fn a_second_supervisor_on_the_same_prefix_is_refused() {
+    let inst = Instance::new("twice", "");
+    let mut run = inst.spawn_run(&[]);
+    inst.wait_pid("capture", None, Duration::from_secs(20))
+        .expect("pipeline up");
+    let out = inst.hde(&["run", "--frames", "10"]).output().unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("already running"), "{err}");
+    signal(run.id() as i32, Signal::SIGINT);
+    assert!(wait_with_timeout(&mut run, Duration::from_secs(20)).success());
+    inst.assert_clean();
+}
+
+#[test]
+fn a_killed_supervisor_leaves_resources_that_the_next_run_cleans() {
+    let inst = Instance::new("orphans", "");
+    let mut run = inst.spawn_run(&[]);
+    {
+        // Kill it only once poses flow (every stage fully up).
+        let mut client = PoseSubscriber::builder()
+            .prefix(&inst.prefix)
+            .iceoryx2_prefix(&inst.iox_prefix)
+            .create()
+            .expect("client");
+        wait_valid(&mut client, Duration::from_secs(30)).expect("poses");
+    }
+    let stages: Vec<i32> = ["capture", "crop", "infer", "raycast"]
+        .iter()
+        .map(|s| inst.pid_of(s).expect("stage running"))
+        .collect();
+    signal(run.id() as i32, Signal::SIGKILL);
+    let _ = run.wait();
+    // The stages stop with their parent (PR_SET_PDEATHSIG).
+    let t0 = Instant::now();
+    for pid in stages {
+        while std::path::Path::new(&format!("/proc/{pid}")).exists() {
+            assert!(
+                t0.elapsed() < Duration::from_secs(10),
+                "stage {pid} outlived the supervisor"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+    let (s, _) = inst.run_frames(30, &[]);
+    assert_eq!(s["frames"], 30, "{s}");
+    inst.assert_clean();
+}
