@@ -165,15 +165,9 @@ fn a_second_supervisor_on_the_same_prefix_is_refused() {
 fn a_killed_supervisor_leaves_resources_that_the_next_run_cleans() {
     let inst = Instance::new("orphans", "");
     let mut run = inst.spawn_run(&[]);
-    {
-        // Kill it only once poses flow (every stage fully up).
-        let mut client = PoseSubscriber::builder()
-            .prefix(&inst.prefix)
-            .iceoryx2_prefix(&inst.iox_prefix)
-            .create()
-            .expect("client");
-        wait_valid(&mut client, Duration::from_secs(30)).expect("poses");
-    }
+    // Kill it as soon as the last stage exists, possibly still starting.
+    inst.wait_pid("capture", None, Duration::from_secs(20))
+        .expect("pipeline up");
     let stages: Vec<i32> = ["capture", "crop", "infer", "raycast"]
         .iter()
         .map(|s| inst.pid_of(s).expect("stage running"))

@@ -19,7 +19,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     let (first, seeds, per_seed, pool): (u64, u64, u64, usize) =
         (a[1].parse()?, a[2].parse()?, a[3].parse()?, a[4].parse()?);
-    if CROP_SIZE % pool != 0 {
+    if !CROP_SIZE.is_multiple_of(pool) {
         return Err(format!("CELLS must divide {CROP_SIZE}").into());
     }
     let cell = CROP_SIZE / pool;

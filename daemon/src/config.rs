@@ -469,6 +469,15 @@ mod tests {
     }
 
     #[test]
+    fn the_documented_config_is_the_default() {
+        let text = include_str!("../../deploy/hde.toml");
+        assert_eq!(
+            Config::parse(text, "deploy/hde.toml").unwrap(),
+            Config::default()
+        );
+    }
+
+    #[test]
     fn unknown_keys_are_errors_naming_the_key() {
         let e = Config::parse("[source]\nfsp = 30\n", "t.toml")
             .unwrap_err()

@@ -436,7 +436,7 @@ mod tests {
         #[test]
         fn theta_world_inverts_the_projected_heading(
             ex in -40.0f64..40.0, ey in -40.0f64..40.0, ez in 3.0f64..60.0,
-            heading in -3.14f64..3.14,
+            heading in -std::f64::consts::PI..std::f64::consts::PI,
             k1 in -0.1f64..0.05,
         ) {
             prop_assume!(ex.hypot(ey) > 2.0);

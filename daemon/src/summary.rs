@@ -267,9 +267,9 @@ mod tests {
         assert_eq!((s.frames, s.poses, s.restarts), (4, 3, 1));
         let pe = s.position_error_m.unwrap();
         assert!((pe.median - 0.2).abs() < 1e-9 && (pe.p95 - 0.3).abs() < 1e-9);
-        // Errors: 0°, wrap(−6.2 rad) = 4.6°, 57.3°.
+        // Errors: 0°, wrap(−6.2 rad) = 2π − 6.2 rad = 4.77°, 57.3°.
         let he = s.heading_error_deg.unwrap();
-        assert!((he.median - 4.63).abs() < 0.02, "{he:?}");
+        assert!((he.median - 4.77).abs() < 0.01, "{he:?}");
         assert!((s.acc_22_5.unwrap() - 2.0 / 3.0).abs() < 1e-3);
         assert_eq!(s.latency_us.p50, 700.0);
         assert_eq!(s.latency_us.max, 900.0);

@@ -149,6 +149,16 @@ pub enum OpenError {
         /// What the other peer stored, or "unknown".
         theirs: String,
     },
+    /// Same layout version but another payload type: another program uses
+    /// this service name.
+    #[error(
+        "service {service:?} carries another payload type than hde's; another program uses this \
+         name: choose another instance prefix"
+    )]
+    TypeMismatch {
+        /// The service.
+        service: String,
+    },
     /// iceoryx2 refused for another reason.
     #[error("cannot open {pattern} service {service:?}: {reason}")]
     Iceoryx {
@@ -213,13 +223,24 @@ fn map_pubsub<S: iceoryx2::service::Service, T>(
     match result {
         Ok(f) => Ok(f),
         Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
-            PublishSubscribeOpenError::IncompatibleAttributes
-            | PublishSubscribeOpenError::IncompatibleTypes,
-        )) => Err(OpenError::LayoutMismatch {
-            service: name.to_owned(),
-            ours: LAYOUT_VERSION,
-            theirs: stored_layout(node, sn, MessagingPattern::PublishSubscribe),
-        }),
+            e @ (PublishSubscribeOpenError::IncompatibleAttributes
+            | PublishSubscribeOpenError::IncompatibleTypes),
+        )) => {
+            let theirs = stored_layout(node, sn, MessagingPattern::PublishSubscribe);
+            if e == PublishSubscribeOpenError::IncompatibleTypes
+                && theirs == LAYOUT_VERSION.to_string()
+            {
+                Err(OpenError::TypeMismatch {
+                    service: name.to_owned(),
+                })
+            } else {
+                Err(OpenError::LayoutMismatch {
+                    service: name.to_owned(),
+                    ours: LAYOUT_VERSION,
+                    theirs,
+                })
+            }
+        }
         Err(e) => Err(OpenError::Iceoryx {
             service: name.to_owned(),
             pattern: "publish-subscribe",
@@ -327,4 +348,110 @@ pub fn event<S: iceoryx2::service::Service>(
                 reason: format!("{e:?}"),
             },
         })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::ActorPose;
+
+    /// A private iceoryx2 domain for one test; removes its node counter.
+    struct Domain(String);
+    impl Domain {
+        fn new(tag: &str) -> Domain {
+            Domain(format!("hdeshm{}{tag}_", std::process::id()))
+        }
+        fn node(&self) -> Node<ipc::Service> {
+            NodeBuilder::new()
+                .config(&iceoryx2_config(&self.0).unwrap())
+                .create::<ipc::Service>()
+                .unwrap()
+        }
+    }
+    impl Drop for Domain {
+        fn drop(&mut self) {
+            for e in std::fs::read_dir("/dev/shm")
+                .into_iter()
+                .flatten()
+                .flatten()
+            {
+                let n = e.file_name().to_string_lossy().into_owned();
+                if n.starts_with(&self.0) && n.ends_with(".global_mgmt") {
+                    let _ = std::fs::remove_file(e.path());
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_peer_with_another_layout_version_is_refused_with_both_versions() {
+        let d = Domain::new("layout");
+        let node = d.node();
+        let name = "lt/actor_pose";
+        // A "peer" built with layout version 999 created the service.
+        let other = node
+            .service_builder(&ServiceName::new(name).unwrap())
+            .publish_subscribe::<ActorPose>()
+            .create_with_attributes(
+                &AttributeSpecifier::new()
+                    .define(
+                        &AttributeKey::new(LAYOUT_ATTRIBUTE.as_bytes()).unwrap(),
+                        &AttributeValue::new(b"999").unwrap(),
+                    )
+                    .unwrap(),
+            )
+            .unwrap();
+        let err = pubsub::<ActorPose>(&node, name, &ACTOR_POSE).unwrap_err();
+        assert_eq!(
+            err,
+            OpenError::LayoutMismatch {
+                service: name.into(),
+                ours: LAYOUT_VERSION,
+                theirs: "999".into()
+            }
+        );
+        let text = err.to_string();
+        assert!(
+            text.contains("version 999") && text.contains(&format!("version {LAYOUT_VERSION}")),
+            "{text}"
+        );
+        drop(other);
+    }
+
+    #[test]
+    fn another_payload_type_under_our_name_is_refused() {
+        let d = Domain::new("types");
+        let node = d.node();
+        let name = "ty/actor_pose";
+        let other = pubsub::<u64>(&node, name, &ACTOR_POSE).unwrap();
+        let err = pubsub::<ActorPose>(&node, name, &ACTOR_POSE).unwrap_err();
+        assert_eq!(
+            err,
+            OpenError::TypeMismatch {
+                service: name.into()
+            }
+        );
+        drop(other);
+    }
+
+    #[test]
+    fn matching_peers_share_a_service() {
+        let d = Domain::new("ok");
+        let node = d.node();
+        let a = pubsub::<ActorPose>(&node, "ok/actor_pose", &ACTOR_POSE).unwrap();
+        let b = pubsub::<ActorPose>(&node, "ok/actor_pose", &ACTOR_POSE).unwrap();
+        let publisher = a.publisher_builder().create().unwrap();
+        let subscriber = b.subscriber_builder().create().unwrap();
+        let pose = ActorPose {
+            x: 1.5,
+            ..Default::default()
+        };
+        publisher.send_copy(pose).unwrap();
+        assert_eq!(
+            subscriber.receive().unwrap().map(|s| s.payload().x),
+            Some(1.5)
+        );
+        let e = event(&node, "ok/actor_pose", &ACTOR_POSE).unwrap();
+        drop(e);
+    }
 }

@@ -1,0 +1,66 @@
+//! Per-frame kernels of the hot path: the crop kernel on 720p and 1080p
+//! frames for three box sizes, and one foot-point ray-cast with the heading
+//! conversion. `cargo bench -p hde-benches --bench kernels`.
+
+use std::mem::MaybeUninit;
+
+use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use hde_daemon::crop::{crop_into, BoxLimits, FrameView};
+use hde_daemon::geometry::{theta_world, CameraModel};
+use hde_scene::look_at;
+use hde_shm_types::{PixelBox, CROP_TENSOR_LEN};
+use nalgebra::{Point3, Vector3};
+
+fn crop(c: &mut Criterion) {
+    let mut g = c.benchmark_group("crop");
+    for (w, h) in [(1280u32, 720u32), (1920, 1080)] {
+        let frame: Vec<u8> = (0..(w * h * 3) as usize)
+            .map(|i| (i * 31 % 251) as u8)
+            .collect();
+        let view = FrameView {
+            data: &frame,
+            width: w,
+            height: h,
+            stride: w as usize * 3,
+        };
+        let mut out = vec![MaybeUninit::<f32>::uninit(); CROP_TENSOR_LEN];
+        for (label, side) in [
+            ("small", 40.0f32),
+            ("medium", 200.0),
+            ("large", h as f32 * 0.9),
+        ] {
+            let cx = w as f32 / 2.0;
+            let cy = h as f32 / 2.0;
+            let b = PixelBox {
+                x0: cx - side * 0.25,
+                y0: cy - side / 2.0,
+                x1: cx + side * 0.25,
+                y1: cy + side / 2.0,
+            };
+            g.bench_function(BenchmarkId::new(format!("{h}p"), label), |bench| {
+                bench.iter(|| crop_into(&view, &b, &BoxLimits::default(), &mut out).unwrap())
+            });
+        }
+    }
+    g.finish();
+}
+
+fn raycast(c: &mut Criterion) {
+    let eye = Point3::new(-20.0, 5.0, 15.0);
+    let cam = CameraModel {
+        k: [800.0, 800.0, 639.5, 359.5],
+        dist: [-0.05, 0.01, 0.0, 0.0, 0.0],
+        rotation: look_at(&eye, &Point3::origin(), 0.0),
+        centre: Vector3::new(eye.x, eye.y, eye.z),
+    };
+    c.bench_function("raycast/foot+heading", |b| {
+        b.iter(|| {
+            let p = cam.cast(700.0, 420.0, 0.0, 300.0).unwrap();
+            let t = theta_world(&cam, (700.0, 420.0), 0.7, 0.0, 300.0).unwrap();
+            (p, t)
+        })
+    });
+}
+
+criterion_group!(benches, crop, raycast);
+criterion_main!(benches);
