@@ -237,9 +237,10 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
         if let (Stage::Capture, Some(e)) = (stage, epoch.get()) {
             cmd.env(EPOCH_ENV, e.to_string());
         }
+        let mask = crate::stages::termination_signals();
         // SAFETY: only async-signal-safe calls between fork and exec.
         unsafe {
-            cmd.pre_exec(|| {
+            cmd.pre_exec(move || {
                 // Own process group: a terminal's Ctrl-C reaches only the
                 // supervisor, which stops the stages in order.
                 nix::unistd::setpgid(Pid::from_raw(0), Pid::from_raw(0))?;
@@ -247,12 +248,9 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
                 nix::sys::prctl::set_pdeathsig(Signal::SIGTERM)?;
                 // Start with SIGINT/SIGTERM blocked (the mask survives exec);
                 // the stage unblocks them once iceoryx2 handles them.
-                let mut set = nix::sys::signal::SigSet::empty();
-                set.add(Signal::SIGINT);
-                set.add(Signal::SIGTERM);
                 nix::sys::signal::sigprocmask(
                     nix::sys::signal::SigmaskHow::SIG_BLOCK,
-                    Some(&set),
+                    Some(&mask),
                     None,
                 )?;
                 Ok(())

@@ -8,14 +8,14 @@ use hde_shm_types::open;
 use hde_shm_types::{
     monotonic_ns, CropHeader, Detections, FrameHeader, Stage, StageState, CROP_TENSOR_LEN,
 };
-use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use tracing::{debug_span, info, warn};
 
 use super::{
-    publish_err, receive_err, wait_once, waitset, ws_err, SeqTracker, StageCtx, StageError,
-    StageExit, STATS_PERIOD,
+    publish_err, receive_err, waitset, ws_err, SeqTracker, StageCtx, StageError, StageExit,
+    STATS_PERIOD,
 };
+use super::{wait_input, Wake};
 use crate::config::Config;
 use crate::crop::{crop_into, BoxLimits, FrameView};
 use crate::ipc::{self, Output, StatsReporter, Svc};
@@ -55,26 +55,16 @@ pub fn run(cfg: &Config) -> Result<StageExit, StageError> {
     stats.publish(StageState::Running);
     let mut failure = None;
     loop {
-        let mut wake = false;
-        let go = wait_once(&ws, STATS_PERIOD * 2, |id| {
-            if id.has_event_from(&frames_guard) || id.has_event_from(&dets_guard) {
-                wake = true;
-            }
-            if id.has_event_from(&tick) {
-                stats.publish(StageState::Running);
-            }
-            CallbackProgression::Continue
-        })?;
-        if !go {
-            break;
+        match wait_input(&ws, &[&frames_guard, &dets_guard], &tick, &mut stats)? {
+            Wake::Stop => break,
+            Wake::Idle => continue,
+            Wake::Input => {}
         }
-        if wake {
-            frames.drain_events();
-            dets.drain_events();
-            if let Err(e) = state.pump(&frames, &dets, &crops, &limits, &mut stats, &n.crops()) {
-                failure = Some(e);
-                break;
-            }
+        frames.drain_events();
+        dets.drain_events();
+        if let Err(e) = state.pump(&frames, &dets, &crops, &limits, &mut stats, &n.crops()) {
+            failure = Some(e);
+            break;
         }
     }
     stats.publish(StageState::Stopping);

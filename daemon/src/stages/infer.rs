@@ -5,13 +5,12 @@ use std::path::Path;
 
 use hde_shm_types::open;
 use hde_shm_types::{monotonic_ns, CropHeader, Heading, Stage, StageState};
-use iceoryx2::prelude::*;
 use tracing::{debug_span, info, warn};
 
 use super::{
-    publish_err, receive_err, wait_once, waitset, ws_err, StageCtx, StageError, StageExit,
-    STATS_PERIOD,
+    publish_err, receive_err, waitset, ws_err, StageCtx, StageError, StageExit, STATS_PERIOD,
 };
+use super::{wait_input, Wake};
 use crate::config::Config;
 use crate::ipc::{self, StatsReporter};
 use crate::model::HeadingModel;
@@ -45,19 +44,10 @@ pub fn run(
     super::accept_termination(&ws);
     stats.publish(StageState::Running);
     loop {
-        let mut wake = false;
-        let go = wait_once(&ws, STATS_PERIOD * 2, |id| {
-            wake |= id.has_event_from(&guard);
-            if id.has_event_from(&tick) {
-                stats.publish(StageState::Running);
-            }
-            CallbackProgression::Continue
-        })?;
-        if !go {
-            break;
-        }
-        if !wake {
-            continue;
+        match wait_input(&ws, &[&guard], &tick, &mut stats)? {
+            Wake::Stop => break,
+            Wake::Idle => continue,
+            Wake::Input => {}
         }
         crops.drain_events();
         while let Some(sample) = crops

@@ -15,7 +15,8 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetRunResult;
 
 use crate::config::Config;
-use crate::ipc::{IpcError, Svc};
+use crate::ipc::{IpcError, StatsReporter, Svc};
+use hde_shm_types::StageState;
 
 /// How often each stage publishes its stats.
 pub const STATS_PERIOD: Duration = Duration::from_secs(1);
@@ -130,18 +131,57 @@ impl SeqTracker {
     }
 }
 
+/// What a stage's wait ended with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Wake {
+    /// At least one input has new samples.
+    Input,
+    /// Only the stats tick (or the timeout) fired.
+    Idle,
+    /// SIGINT or SIGTERM.
+    Stop,
+}
+
+/// Waits until one of `inputs` is notified, publishing `stats` on every
+/// `tick` meanwhile.
+pub(crate) fn wait_input(
+    ws: &WaitSet<Svc>,
+    inputs: &[&WaitSetGuard<'_, '_, Svc>],
+    tick: &WaitSetGuard<'_, '_, Svc>,
+    stats: &mut StatsReporter,
+) -> Result<Wake, StageError> {
+    let mut input = false;
+    let go = wait_once(ws, STATS_PERIOD * 2, |id| {
+        input |= inputs.iter().any(|g| id.has_event_from(g));
+        if id.has_event_from(tick) {
+            stats.publish(StageState::Running);
+        }
+        CallbackProgression::Continue
+    })?;
+    Ok(match (go, input) {
+        (false, _) => Wake::Stop,
+        (true, true) => Wake::Input,
+        (true, false) => Wake::Idle,
+    })
+}
+
+/// SIGINT and SIGTERM (also blocked by the supervisor before `exec`).
+pub fn termination_signals() -> nix::sys::signal::SigSet {
+    let mut set = nix::sys::signal::SigSet::empty();
+    set.add(nix::sys::signal::Signal::SIGINT);
+    set.add(nix::sys::signal::Signal::SIGTERM);
+    set
+}
+
 /// Blocks SIGINT and SIGTERM in this thread (and in processes it spawns).
 /// A stage starts with them blocked, so a stop request during start-up
 /// cannot kill it half-way through creating its node and ports; see
 /// [`accept_termination`].
 pub fn block_termination() {
-    let mut set = nix::sys::signal::SigSet::empty();
-    set.add(nix::sys::signal::Signal::SIGINT);
-    set.add(nix::sys::signal::Signal::SIGTERM);
     // Failure leaves the default disposition, which is what we had before.
     let _ = nix::sys::signal::pthread_sigmask(
         nix::sys::signal::SigmaskHow::SIG_BLOCK,
-        Some(&set),
+        Some(&termination_signals()),
         None,
     );
 }
@@ -152,12 +192,9 @@ pub fn block_termination() {
 pub(crate) fn accept_termination(ws: &WaitSet<Svc>) {
     let _ =
         ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO);
-    let mut set = nix::sys::signal::SigSet::empty();
-    set.add(nix::sys::signal::Signal::SIGINT);
-    set.add(nix::sys::signal::Signal::SIGTERM);
     let _ = nix::sys::signal::pthread_sigmask(
         nix::sys::signal::SigmaskHow::SIG_UNBLOCK,
-        Some(&set),
+        Some(&termination_signals()),
         None,
     );
 }

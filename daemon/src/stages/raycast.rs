@@ -7,14 +7,13 @@ use hde_shm_types::open;
 use hde_shm_types::{
     monotonic_ns, pose_status, ActorClass, ActorPose, CameraPose, Heading, Stage, StageState,
 };
-use iceoryx2::prelude::*;
 use nalgebra::Point3;
 use tracing::{debug_span, info, warn};
 
 use super::{
-    publish_err, receive_err, wait_once, waitset, ws_err, StageCtx, StageError, StageExit,
-    STATS_PERIOD,
+    publish_err, receive_err, waitset, ws_err, StageCtx, StageError, StageExit, STATS_PERIOD,
 };
+use super::{wait_input, Wake};
 use crate::config::{self, Config};
 use crate::geometry::{self, CameraModel, RayMiss};
 use crate::ipc::{self, StatsReporter};
@@ -232,19 +231,10 @@ pub fn run(cfg: &Config) -> Result<StageExit, StageError> {
     info!("raycast running");
     stats.publish(StageState::Running);
     loop {
-        let mut wake = false;
-        let go = wait_once(&ws, STATS_PERIOD * 2, |id| {
-            wake |= id.has_event_from(&hg) || id.has_event_from(&cg);
-            if id.has_event_from(&tick) {
-                stats.publish(StageState::Running);
-            }
-            CallbackProgression::Continue
-        })?;
-        if !go {
-            break;
-        }
-        if !wake {
-            continue;
+        match wait_input(&ws, &[&hg, &cg], &tick, &mut stats)? {
+            Wake::Stop => break,
+            Wake::Idle => continue,
+            Wake::Input => {}
         }
         cam_in.drain_events();
         headings.drain_events();
