@@ -1,0 +1,531 @@
+//! Datasets: crops with (optional) heading labels, grouped in temporally
+//! continuous sequences; generated from synthetic scenes or read from disk.
+//!
+//! # On-disk format
+//!
+//! A dataset is a folder with `index.csv` and `crops/`:
+//!
+//! ```text
+//! file,sequence,frame,class,theta_image
+//! crops/s00000_f00000.png,0,0,person,1.5708
+//! crops/s00000_f00001.png,0,1,person,
+//! ```
+//!
+//! Each crop is a 192×192 RGB PNG, already square-padded and resized by
+//! hde's crop kernel (or any tool following the model contract's crop
+//! geometry). `sequence` groups temporally continuous frames; `frame` orders
+//! them (consecutive integers = consecutive samples). `theta_image` is the
+//! heading in radians by the DESIGN.md convention, or empty when the frame is
+//! unlabeled. `class` is `person`, `car` or `unknown`. Bring your own footage
+//! by writing the same layout.
+
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+
+use hde_daemon::crop::{crop_to_vec, BoxLimits, FrameView};
+use hde_scene::{ActorKind, Scene, SceneConfig};
+use hde_shm_types::{PixelBox, CROP_SIZE, CROP_TENSOR_LEN};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+/// Bytes of one stored crop (HWC RGB8).
+pub const CROP_BYTES: usize = CROP_SIZE * CROP_SIZE * 3;
+
+/// A dataset could not be read or written.
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    /// File system.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A malformed line of `index.csv`.
+    #[error("{path}:{line}: {message}")]
+    Index {
+        /// The index file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// A crop image that is not a 192×192 RGB PNG.
+    #[error("{path}: {message}")]
+    Image {
+        /// The image.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// The synthetic scene refused its configuration.
+    #[error(transparent)]
+    Scene(#[from] hde_scene::SceneError),
+}
+
+fn io(path: &Path) -> impl FnOnce(std::io::Error) -> DataError + '_ {
+    move |source| DataError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// Actor class of a crop (0 unknown, 1 person, 2 car, as `ActorClass`).
+pub type Class = u8;
+
+/// One crop.
+#[derive(Debug, Clone)]
+pub struct Crop {
+    /// 192×192 RGB8, row-major HWC.
+    pub pixels: Vec<u8>,
+    /// θ_image, radians; `None` when unlabeled.
+    pub theta: Option<f32>,
+    /// Actor class.
+    pub class: Class,
+    /// Sequence id.
+    pub sequence: u32,
+    /// Frame index within the sequence.
+    pub frame: u32,
+}
+
+/// Crops grouped by sequence (each sequence's crops are contiguous and in
+/// frame order).
+#[derive(Debug, Clone, Default)]
+pub struct Dataset {
+    /// All crops.
+    pub crops: Vec<Crop>,
+}
+
+fn class_name(c: Class) -> &'static str {
+    match c {
+        1 => "person",
+        2 => "car",
+        _ => "unknown",
+    }
+}
+
+fn class_of(name: &str) -> Option<Class> {
+    match name {
+        "person" => Some(1),
+        "car" => Some(2),
+        "unknown" => Some(0),
+        _ => None,
+    }
+}
+
+/// Parameters of a synthetic dataset.
+#[derive(Debug, Clone)]
+pub struct SyntheticSpec {
+    /// Seed of the first sequence; sequence `i` uses `seed + i`.
+    pub seed: u64,
+    /// Number of sequences (alternating person, car).
+    pub sequences: u32,
+    /// Crops per sequence.
+    pub frames: u32,
+    /// Simulation frames between consecutive crops (at 30 fps).
+    pub step: u64,
+    /// Rendered image size.
+    pub width: u32,
+    /// Rendered image size.
+    pub height: u32,
+    /// Jitter the ground-truth box like an imperfect detector.
+    pub box_jitter: bool,
+}
+
+impl Default for SyntheticSpec {
+    fn default() -> Self {
+        SyntheticSpec {
+            seed: 1,
+            sequences: 40,
+            frames: 24,
+            step: 3,
+            width: 480,
+            height: 360,
+            box_jitter: true,
+        }
+    }
+}
+
+/// Converts a normalised NCHW tensor to HWC RGB8.
+fn to_pixels(t: &[f32]) -> Vec<u8> {
+    let plane = CROP_SIZE * CROP_SIZE;
+    let mut out = vec![0u8; CROP_BYTES];
+    for i in 0..plane {
+        for c in 0..3 {
+            out[i * 3 + c] = (t[c * plane + i] * 127.5 + 127.5).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+    out
+}
+
+impl Dataset {
+    /// Renders synthetic sequences (deterministic in `spec`), calling
+    /// `progress` after each sequence.
+    pub fn synthetic(
+        spec: &SyntheticSpec,
+        mut progress: impl FnMut(u32),
+    ) -> Result<Dataset, DataError> {
+        let mut crops = Vec::with_capacity((spec.sequences * spec.frames) as usize);
+        for s in 0..spec.sequences {
+            let kind = if s % 2 == 0 {
+                ActorKind::Person
+            } else {
+                ActorKind::Car
+            };
+            let seed = spec.seed + s as u64;
+            let cfg = SceneConfig {
+                seed,
+                width: spec.width,
+                height: spec.height,
+                actor: kind,
+                range_m: (5.0, 40.0),
+                elevation_deg: (5.0, 75.0),
+                noise: 1.0 + (seed % 5) as f64,
+                ..SceneConfig::default()
+            };
+            let (w, h) = (cfg.width as usize, cfg.height as usize);
+            let mut scene = Scene::new(cfg)?;
+            let mut rgb = vec![0u8; w * h * 3];
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_0f_b0c5);
+            for f in 0..spec.frames {
+                let st = scene.state_at(f as u64 * spec.step);
+                scene.render(&st, &mut rgb, w * 3)?;
+                let r = st.truth.rect;
+                let (mut cx, mut cy) = (0.5 * (r.x0 + r.x1), 0.5 * (r.y0 + r.y1));
+                let (mut bw, mut bh) = (r.x1 - r.x0, r.y1 - r.y0);
+                if spec.box_jitter {
+                    cx += rng.random_range(-0.08..0.08) * bw;
+                    cy += rng.random_range(-0.08..0.08) * bh;
+                    bw *= rng.random_range(0.9..1.15);
+                    bh *= rng.random_range(0.9..1.15);
+                }
+                let b = PixelBox {
+                    x0: (cx - bw / 2.0) as f32,
+                    y0: (cy - bh / 2.0) as f32,
+                    x1: (cx + bw / 2.0) as f32,
+                    y1: (cy + bh / 2.0) as f32,
+                };
+                let frame = FrameView {
+                    data: &rgb,
+                    width: w as u32,
+                    height: h as u32,
+                    stride: w * 3,
+                };
+                let Ok((t, _)) = crop_to_vec(&frame, &b, &BoxLimits::default()) else {
+                    continue;
+                };
+                crops.push(Crop {
+                    pixels: to_pixels(&t),
+                    theta: Some(st.truth.theta_image as f32),
+                    class: if kind == ActorKind::Person { 1 } else { 2 },
+                    sequence: s,
+                    frame: f,
+                });
+            }
+            progress(s + 1);
+        }
+        Ok(Dataset { crops })
+    }
+
+    /// Writes the dataset in the documented on-disk format.
+    pub fn write(&self, dir: &Path) -> Result<(), DataError> {
+        let crops_dir = dir.join("crops");
+        std::fs::create_dir_all(&crops_dir).map_err(io(&crops_dir))?;
+        let index = dir.join("index.csv");
+        let mut out = std::io::BufWriter::new(std::fs::File::create(&index).map_err(io(&index))?);
+        writeln!(out, "file,sequence,frame,class,theta_image").map_err(io(&index))?;
+        for c in &self.crops {
+            let rel = format!("crops/s{:05}_f{:05}.png", c.sequence, c.frame);
+            let path = dir.join(&rel);
+            let file = std::fs::File::create(&path).map_err(io(&path))?;
+            let mut enc = png::Encoder::new(
+                std::io::BufWriter::new(file),
+                CROP_SIZE as u32,
+                CROP_SIZE as u32,
+            );
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            let img_err = |e: png::EncodingError| DataError::Image {
+                path: path.clone(),
+                message: e.to_string(),
+            };
+            let mut w = enc.write_header().map_err(img_err)?;
+            w.write_image_data(&c.pixels).map_err(img_err)?;
+            w.finish().map_err(img_err)?;
+            let theta = c.theta.map(|t| format!("{t:.6}")).unwrap_or_default();
+            writeln!(
+                out,
+                "{rel},{},{},{},{theta}",
+                c.sequence,
+                c.frame,
+                class_name(c.class)
+            )
+            .map_err(io(&index))?;
+        }
+        out.flush().map_err(io(&index))
+    }
+
+    /// Reads a dataset in the documented on-disk format.
+    pub fn read(dir: &Path) -> Result<Dataset, DataError> {
+        let index = dir.join("index.csv");
+        let file = std::fs::File::open(&index).map_err(io(&index))?;
+        let mut crops = Vec::new();
+        for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+            let line = line.map_err(io(&index))?;
+            if i == 0 || line.trim().is_empty() {
+                continue;
+            }
+            let bad = |message: String| DataError::Index {
+                path: index.clone(),
+                line: i + 1,
+                message,
+            };
+            let cols: Vec<&str> = line.split(',').collect();
+            if cols.len() != 5 {
+                return Err(bad(format!(
+                    "expected 5 columns (file,sequence,frame,class,theta_image), found {}",
+                    cols.len()
+                )));
+            }
+            let sequence = cols[1]
+                .parse()
+                .map_err(|_| bad(format!("sequence {:?} is not an integer", cols[1])))?;
+            let frame = cols[2]
+                .parse()
+                .map_err(|_| bad(format!("frame {:?} is not an integer", cols[2])))?;
+            let class = class_of(cols[3])
+                .ok_or_else(|| bad(format!("class {:?} is not person, car or unknown", cols[3])))?;
+            let theta = match cols[4].trim() {
+                "" => None,
+                t => Some(
+                    t.parse::<f32>()
+                        .ok()
+                        .filter(|v| v.is_finite())
+                        .ok_or_else(|| bad(format!("theta_image {t:?} is not a finite number")))?,
+                ),
+            };
+            let path = dir.join(cols[0]);
+            crops.push(Crop {
+                pixels: read_png(&path)?,
+                theta,
+                class,
+                sequence,
+                frame,
+            });
+        }
+        crops.sort_by_key(|c| (c.sequence, c.frame));
+        Ok(Dataset { crops })
+    }
+
+    /// Forgets the labels of all but `fraction` of the labeled crops
+    /// (deterministic in `seed`); the crops stay as unlabeled data.
+    pub fn keep_labels(&mut self, fraction: f64, seed: u64) {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x1abe1);
+        for c in &mut self.crops {
+            if c.theta.is_some() && !rng.random_bool(fraction.clamp(0.0, 1.0)) {
+                c.theta = None;
+            }
+        }
+    }
+
+    /// Indices of labeled crops.
+    pub fn labeled(&self) -> Vec<usize> {
+        (0..self.crops.len())
+            .filter(|&i| self.crops[i].theta.is_some())
+            .collect()
+    }
+
+    /// Start indices of every window of `len` consecutive frames of one
+    /// sequence.
+    pub fn windows(&self, len: usize) -> Vec<usize> {
+        let c = &self.crops;
+        (0..c.len().saturating_sub(len - 1))
+            .filter(|&i| {
+                (1..len).all(|k| {
+                    c[i + k].sequence == c[i].sequence && c[i + k].frame == c[i].frame + k as u32
+                })
+            })
+            .collect()
+    }
+}
+
+fn read_png(path: &Path) -> Result<Vec<u8>, DataError> {
+    let file = std::fs::File::open(path).map_err(io(path))?;
+    let bad = |message: String| DataError::Image {
+        path: path.to_owned(),
+        message,
+    };
+    let mut reader = png::Decoder::new(std::io::BufReader::new(file))
+        .read_info()
+        .map_err(|e| bad(e.to_string()))?;
+    let mut buf = vec![
+        0u8;
+        reader
+            .output_buffer_size()
+            .ok_or_else(|| bad("image too large".into()))?
+    ];
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| bad(e.to_string()))?;
+    if info.width as usize != CROP_SIZE || info.height as usize != CROP_SIZE {
+        return Err(bad(format!(
+            "is {}x{}, expected {CROP_SIZE}x{CROP_SIZE}",
+            info.width, info.height
+        )));
+    }
+    if info.color_type != png::ColorType::Rgb || info.bit_depth != png::BitDepth::Eight {
+        return Err(bad(format!(
+            "is {:?} {:?}, expected 8-bit RGB",
+            info.color_type, info.bit_depth
+        )));
+    }
+    buf.truncate(info.buffer_size());
+    Ok(buf)
+}
+
+/// Photometric and geometric augmentation of one crop at batch time.
+#[derive(Debug, Clone, Copy)]
+pub struct Augment {
+    /// Mirror left-right (θ → π − θ).
+    pub flip: bool,
+    /// Multiplicative brightness.
+    pub gain: f32,
+    /// Contrast around mid-grey.
+    pub contrast: f32,
+}
+
+impl Augment {
+    /// No change.
+    pub const NONE: Augment = Augment {
+        flip: false,
+        gain: 1.0,
+        contrast: 1.0,
+    };
+
+    /// A random augmentation.
+    pub fn random(rng: &mut ChaCha8Rng) -> Augment {
+        Augment {
+            flip: rng.random_bool(0.5),
+            gain: rng.random_range(0.7..1.3),
+            contrast: rng.random_range(0.75..1.25),
+        }
+    }
+
+    /// The label under this augmentation.
+    pub fn theta(&self, theta: f32) -> f32 {
+        if self.flip {
+            std::f32::consts::PI - theta
+        } else {
+            theta
+        }
+    }
+}
+
+/// Appends the normalised NCHW tensor of `pixels` to `out`.
+pub fn push_tensor(out: &mut Vec<f32>, pixels: &[u8], aug: Augment) {
+    let base = out.len();
+    out.resize(base + CROP_TENSOR_LEN, 0.0);
+    let plane = CROP_SIZE * CROP_SIZE;
+    for y in 0..CROP_SIZE {
+        for x in 0..CROP_SIZE {
+            let sx = if aug.flip { CROP_SIZE - 1 - x } else { x };
+            let src = (y * CROP_SIZE + sx) * 3;
+            for c in 0..3 {
+                let v = pixels[src + c] as f32;
+                let v = ((v * aug.gain - 127.5) * aug.contrast + 127.5).clamp(0.0, 255.0);
+                out[base + c * plane + y * CROP_SIZE + x] = v / 127.5 - 1.0;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn tiny() -> Dataset {
+        Dataset::synthetic(
+            &SyntheticSpec {
+                seed: 5,
+                sequences: 2,
+                frames: 4,
+                width: 320,
+                height: 240,
+                ..SyntheticSpec::default()
+            },
+            |_| {},
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn datasets_round_trip_through_disk() {
+        let d = tiny();
+        assert_eq!(d.crops.len(), 8);
+        let dir = std::env::temp_dir().join(format!("hde-train-data-{}", std::process::id()));
+        d.write(&dir).unwrap();
+        let back = Dataset::read(&dir).unwrap();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(back.crops.len(), d.crops.len());
+        for (a, b) in d.crops.iter().zip(&back.crops) {
+            assert_eq!(a.pixels, b.pixels);
+            assert_eq!(
+                (a.sequence, a.frame, a.class),
+                (b.sequence, b.frame, b.class)
+            );
+            assert!((a.theta.unwrap() - b.theta.unwrap()).abs() < 1e-5);
+        }
+        assert_eq!(back.windows(3), vec![0, 1, 4, 5]);
+    }
+
+    #[test]
+    fn malformed_index_lines_are_named() {
+        let dir = std::env::temp_dir().join(format!("hde-train-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(
+            dir.join("index.csv"),
+            "file,sequence,frame,class,theta_image\nx.png,0,zero,person,\n",
+        )
+        .unwrap();
+        let e = Dataset::read(&dir).unwrap_err().to_string();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(e.contains(":2:") && e.contains("frame \"zero\""), "{e}");
+    }
+
+    #[test]
+    fn flipping_mirrors_pixels_and_heading() {
+        let d = tiny();
+        let c = &d.crops[0];
+        let (mut a, mut b) = (Vec::new(), Vec::new());
+        push_tensor(&mut a, &c.pixels, Augment::NONE);
+        push_tensor(
+            &mut b,
+            &c.pixels,
+            Augment {
+                flip: true,
+                ..Augment::NONE
+            },
+        );
+        assert_eq!(a[10 * CROP_SIZE + 3], b[10 * CROP_SIZE + CROP_SIZE - 4]);
+        let f = Augment {
+            flip: true,
+            ..Augment::NONE
+        };
+        let t = 0.3f32;
+        assert!(
+            (f.theta(t).cos() + t.cos()).abs() < 1e-6 && (f.theta(t).sin() - t.sin()).abs() < 1e-6
+        );
+    }
+
+    #[test]
+    fn keeping_a_fraction_of_labels_is_deterministic() {
+        let mut a = tiny();
+        let mut b = tiny();
+        a.keep_labels(0.5, 3);
+        b.keep_labels(0.5, 3);
+        assert_eq!(a.labeled(), b.labeled());
+        assert!(a.labeled().len() < 8);
+    }
+}

@@ -1,0 +1,22 @@
+//! `hde-train`: the learning side of the paper (Wang et al., ICRA 2019).
+//!
+//! * [`data`]: crops with optional labels grouped in temporally continuous
+//!   sequences, generated from the synthetic scenes or read from the
+//!   documented on-disk format (so a user's own footage comes in the same way);
+//! * [`net`]: the MobileNetV1-style regressor to `(cos θ, sin θ)`;
+//! * [`loss`]: MSE on labels and the continuity losses of Eq. 2 and Eq. 6;
+//! * [`train`]: one labeled batch and one unlabeled sequence per iteration,
+//!   loss = L_l + λ·L_u, checkpoints and resume;
+//! * [`eval`]: MSE, AngleDiff, accuracy at π/8 and π/4, through burn or
+//!   through ONNX Runtime on the exported model;
+//! * [`export`]: ONNX honouring the daemon's model contract.
+//!
+//! burn stays out of the daemon: this crate depends on the daemon's library
+//! (for the crop kernel and the ONNX Runtime path), never the other way.
+
+pub mod data;
+pub mod eval;
+pub mod export;
+pub mod loss;
+pub mod net;
+pub mod train;

@@ -1,0 +1,268 @@
+//! `hde-train`: datasets, semi-supervised training, evaluation and ONNX
+//! export of the heading model. See `hde-train --help`.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Parser, Subcommand};
+use hde_train::data::{Dataset, SyntheticSpec};
+use hde_train::train::{TrainConfig, Trainer};
+use indicatif::{ProgressBar, ProgressStyle};
+
+/// Train the paper's semi-supervised heading regressor and export it for hde.
+#[derive(Parser)]
+#[command(name = "hde-train", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Render synthetic aerial sequences into a dataset folder
+    /// (crops/*.png + index.csv).
+    GenSynthetic(GenArgs),
+    /// Train (or fine-tune, or resume) a model on a dataset folder.
+    Train(TrainArgs),
+    /// Evaluate an exported ONNX model through ONNX Runtime.
+    Eval(EvalArgs),
+    /// Export a checkpoint to ONNX.
+    Export {
+        /// Checkpoint folder (from `train --out`).
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// Output `.onnx`.
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Args)]
+struct GenArgs {
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Seed of the first sequence.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Sequences (alternating person and car).
+    #[arg(long, default_value_t = 40)]
+    sequences: u32,
+    /// Crops per sequence.
+    #[arg(long, default_value_t = 24)]
+    frames: u32,
+    /// Simulation frames (30 fps) between crops.
+    #[arg(long, default_value_t = 3)]
+    step: u64,
+    /// Rendered image width.
+    #[arg(long, default_value_t = 480)]
+    width: u32,
+    /// Rendered image height.
+    #[arg(long, default_value_t = 360)]
+    height: u32,
+}
+
+#[derive(Args)]
+struct TrainArgs {
+    /// Training dataset folder.
+    #[arg(long)]
+    data: PathBuf,
+    /// Validation dataset folder (labeled).
+    #[arg(long)]
+    val: PathBuf,
+    /// Run folder: checkpoints, curve, exported model. An existing checkpoint
+    /// there is resumed.
+    #[arg(long)]
+    out: PathBuf,
+    /// Start from this checkpoint's weights (fine-tuning).
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// Keep only this fraction of the labels (the rest become unlabeled).
+    #[arg(long, default_value_t = 1.0)]
+    labeled_fraction: f64,
+    /// Width multiplier (0.25, 0.5, 1.0).
+    #[arg(long, default_value_t = 0.25)]
+    alpha: f64,
+    /// Iterations.
+    #[arg(long, default_value_t = 1000)]
+    iterations: u64,
+    /// Labeled batch size.
+    #[arg(long, default_value_t = 16)]
+    batch: usize,
+    /// Unlabeled sequence length per iteration (0: supervised only).
+    #[arg(long, default_value_t = 8)]
+    sequence: usize,
+    /// Weight of the continuity loss.
+    #[arg(long, default_value_t = 0.1)]
+    lambda: f64,
+    /// Continuity loss: triplet (Eq. 6) or similarity (Eq. 2).
+    #[arg(long, default_value = "triplet")]
+    continuity: String,
+    /// Peak learning rate.
+    #[arg(long, default_value_t = 2e-3)]
+    lr: f64,
+    /// Seed.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Validate every N iterations.
+    #[arg(long, default_value_t = 100)]
+    validate_every: u64,
+    /// Checkpoint every N iterations.
+    #[arg(long, default_value_t = 250)]
+    checkpoint_every: u64,
+}
+
+#[derive(Args)]
+struct EvalArgs {
+    /// The ONNX model.
+    #[arg(long)]
+    model: PathBuf,
+    /// Dataset folder (labeled crops are scored).
+    #[arg(long)]
+    data: PathBuf,
+    /// libonnxruntime.so (default: the daemon's search order).
+    #[arg(long)]
+    ort_lib: Option<PathBuf>,
+}
+
+fn bar(len: u64, what: &str) -> ProgressBar {
+    let pb = ProgressBar::new(len);
+    pb.set_style(
+        ProgressStyle::with_template(&format!(
+            "{what} {{bar:30}} {{pos}}/{{len}} {{msg}} eta {{eta}}"
+        ))
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    pb
+}
+
+fn gen(a: GenArgs) -> Result<()> {
+    let spec = SyntheticSpec {
+        seed: a.seed,
+        sequences: a.sequences,
+        frames: a.frames,
+        step: a.step,
+        width: a.width,
+        height: a.height,
+        box_jitter: true,
+    };
+    let pb = bar(a.sequences as u64, "rendering");
+    let data = Dataset::synthetic(&spec, |s| pb.set_position(s as u64))?;
+    pb.finish_and_clear();
+    data.write(&a.out)
+        .with_context(|| format!("writing {}", a.out.display()))?;
+    eprintln!(
+        "{} crops in {} sequences written to {}",
+        data.crops.len(),
+        a.sequences,
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn load(dir: &Path) -> Result<Dataset> {
+    Dataset::read(dir).with_context(|| format!("reading dataset {}", dir.display()))
+}
+
+fn train(a: TrainArgs) -> Result<()> {
+    let mut data = load(&a.data)?;
+    if a.labeled_fraction < 1.0 {
+        data.keep_labels(a.labeled_fraction, a.seed);
+    }
+    let val = load(&a.val)?;
+    eprintln!(
+        "training on {} crops ({} labeled), validating on {}",
+        data.crops.len(),
+        data.labeled().len(),
+        val.labeled().len()
+    );
+    let cfg = TrainConfig {
+        alpha: a.alpha,
+        iterations: a.iterations,
+        batch: a.batch,
+        sequence: a.sequence,
+        lambda: a.lambda,
+        continuity: a.continuity,
+        lr: a.lr,
+        seed: a.seed,
+        validate_every: a.validate_every,
+        checkpoint_every: a.checkpoint_every,
+        ..TrainConfig::default()
+    };
+    let init = a
+        .init
+        .as_ref()
+        .map(|d| hde_train::train::checkpoint_paths(d).0);
+    let mut t = Trainer::new(cfg, Some(&a.out), init.as_deref())?;
+    if t.iteration > 0 {
+        eprintln!("resuming at iteration {}", t.iteration);
+    }
+    let pb = bar(t.config.iterations, "training");
+    pb.set_position(t.iteration);
+    t.run(
+        &data,
+        &val,
+        Some(&a.out),
+        |it, mse, cont| {
+            pb.set_position(it);
+            pb.set_message(format!("mse {mse:.4} cont {cont:.4}"));
+        },
+        |p| {
+            pb.println(format!(
+                "iter {:6}  train mse {:.4}  val mse {:.4}  AngleDiff {:.1} deg  acc22.5 {:.3}  acc45 {:.3}",
+                p.iteration, p.train_mse, p.val.all.mse, p.val.all.angle_diff_deg, p.val.all.acc_22_5, p.val.all.acc_45
+            ))
+        },
+    )?;
+    pb.finish_and_clear();
+    let onnx = a.out.join("model.onnx");
+    hde_train::export::export(&t.model, &onnx)?;
+    eprintln!(
+        "exported {} after {:.0} s of training",
+        onnx.display(),
+        t.seconds
+    );
+    Ok(())
+}
+
+fn eval(a: EvalArgs) -> Result<()> {
+    let data = load(&a.data)?;
+    let lib = hde_daemon::paths::ort_library(a.ort_lib.as_deref(), "")?;
+    let m = hde_train::eval::evaluate_onnx(&lib, &a.model, &data)?;
+    for (name, c) in [("all", &m.all), ("person", &m.person), ("car", &m.car)] {
+        eprintln!(
+            "{name:6}  n {:5}  MSE {:.4}  AngleDiff {:.4} rad ({:.1} deg)  acc<22.5 {:.3}  acc<45 {:.3}",
+            c.n, c.mse, c.angle_diff_rad, c.angle_diff_deg, c.acc_22_5, c.acc_45
+        );
+    }
+    println!("{}", serde_json::to_string(&m)?);
+    Ok(())
+}
+
+fn main() -> Result<()> {
+    match Cli::parse().command {
+        Command::GenSynthetic(a) => gen(a),
+        Command::Train(a) => train(a),
+        Command::Eval(a) => eval(a),
+        Command::Export { checkpoint, out } => {
+            let (m, _, s) = hde_train::train::checkpoint_paths(&checkpoint);
+            if !s.is_file() {
+                bail!(
+                    "{} holds no checkpoint (state.json missing)",
+                    checkpoint.display()
+                );
+            }
+            let state: hde_train::train::CheckpointState =
+                serde_json::from_str(&std::fs::read_to_string(&s)?)?;
+            let model = hde_train::net::HeadingNet::new(
+                state.config.alpha,
+                &burn::tensor::Device::default(),
+            );
+            let model = burn::module::Module::try_load_file(model, &m)
+                .map_err(|e| anyhow::anyhow!("{}: {e}", m.display()))?;
+            hde_train::export::export(&model, &out)?;
+            eprintln!("exported {}", out.display());
+            Ok(())
+        }
+    }
+}

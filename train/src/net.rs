@@ -1,0 +1,117 @@
+//! The paper's network: a MobileNetV1-style feature extractor (a strided
+//! 3×3 convolution, then 10 depthwise-separable blocks), one more convolution
+//! and a fully connected layer to `(cos θ, sin θ)`; width multiplier α.
+
+use burn::module::Module;
+use burn::nn::conv::{Conv2d, Conv2dConfig};
+use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig};
+use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, PaddingConfig2d};
+use burn::tensor::activation::relu;
+use burn::tensor::{Device, Tensor};
+
+/// Output channels (at α = 1) and stride of the 10 depthwise-separable
+/// blocks: MobileNetV1's first ten.
+pub const BLOCKS: [(usize, usize); 10] = [
+    (64, 1),
+    (128, 2),
+    (128, 1),
+    (256, 2),
+    (256, 1),
+    (512, 2),
+    (512, 1),
+    (512, 1),
+    (512, 1),
+    (512, 1),
+];
+
+/// Convolution + batch norm + ReLU.
+#[derive(Module, Debug)]
+pub struct ConvBn {
+    conv: Conv2d,
+    bn: BatchNorm,
+}
+
+impl ConvBn {
+    fn new(
+        c_in: usize,
+        c_out: usize,
+        kernel: usize,
+        stride: usize,
+        groups: usize,
+        device: &Device,
+    ) -> ConvBn {
+        let pad = kernel / 2;
+        ConvBn {
+            conv: Conv2dConfig::new([c_in, c_out], [kernel, kernel])
+                .with_stride([stride, stride])
+                .with_padding(PaddingConfig2d::Explicit(pad, pad, pad, pad))
+                .with_groups(groups)
+                .with_bias(false)
+                .init(device),
+            bn: BatchNormConfig::new(c_out).init(device),
+        }
+    }
+
+    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+        relu(self.bn.forward(self.conv.forward(x)))
+    }
+}
+
+/// One depthwise-separable block: depthwise 3×3, then pointwise 1×1.
+#[derive(Module, Debug)]
+pub struct Separable {
+    depthwise: ConvBn,
+    pointwise: ConvBn,
+}
+
+/// The heading regressor.
+#[derive(Module, Debug)]
+pub struct HeadingNet {
+    stem: ConvBn,
+    blocks: Vec<Separable>,
+    head: ConvBn,
+    pool: AdaptiveAvgPool2d,
+    fc: Linear,
+}
+
+/// Channels scaled by the width multiplier (at least 8).
+pub fn scaled(c: usize, alpha: f64) -> usize {
+    ((c as f64 * alpha).round() as usize).max(8)
+}
+
+impl HeadingNet {
+    /// A freshly initialised network with width multiplier `alpha`
+    /// (0.25, 0.5 or 1.0 in the paper's family; any value in (0, 1] works).
+    pub fn new(alpha: f64, device: &Device) -> HeadingNet {
+        let stem_c = scaled(32, alpha);
+        let mut c = stem_c;
+        let mut blocks = Vec::with_capacity(BLOCKS.len());
+        for (out, stride) in BLOCKS {
+            let o = scaled(out, alpha);
+            blocks.push(Separable {
+                depthwise: ConvBn::new(c, c, 3, stride, c, device),
+                pointwise: ConvBn::new(c, o, 1, 1, 1, device),
+            });
+            c = o;
+        }
+        let head_c = scaled(512, alpha);
+        HeadingNet {
+            stem: ConvBn::new(3, stem_c, 3, 2, 1, device),
+            blocks,
+            head: ConvBn::new(c, head_c, 3, 2, 1, device),
+            pool: AdaptiveAvgPool2dConfig::new([1, 1]).init(),
+            fc: LinearConfig::new(head_c, 2).init(device),
+        }
+    }
+
+    /// `[N, 3, 192, 192]` normalised crops → `[N, 2]` `(cos θ, sin θ)`.
+    pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        let mut x = self.stem.forward(x);
+        for b in &self.blocks {
+            x = b.pointwise.forward(b.depthwise.forward(x));
+        }
+        let x = self.pool.forward(self.head.forward(x));
+        let [n, c, _, _] = x.dims();
+        self.fc.forward(x.reshape([n, c]))
+    }
+}

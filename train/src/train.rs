@@ -1,0 +1,368 @@
+//! The semi-supervised training loop of the paper: every iteration one
+//! shuffled labeled batch and one unlabeled sequence go through the network;
+//! loss = MSE(labeled) + λ·continuity(sequence). Checkpoints (model and Adam
+//! state) allow resuming; batches are a function of (seed, iteration), so a
+//! resumed run sees the same data as an uninterrupted one.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
+use burn::tensor::{Device, Tensor, TensorData};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+
+use crate::data::{push_tensor, Augment, Dataset};
+use crate::loss::{self, Continuity};
+use crate::net::HeadingNet;
+
+/// Training parameters.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Width multiplier.
+    pub alpha: f64,
+    /// Iterations.
+    pub iterations: u64,
+    /// Labeled batch size.
+    pub batch: usize,
+    /// Unlabeled sequence length (0 = supervised only).
+    pub sequence: usize,
+    /// Weight λ of the continuity loss.
+    pub lambda: f64,
+    /// "triplet" (Eq. 6) or "similarity" (Eq. 2).
+    pub continuity: String,
+    /// α of Eq. 3 for the similarity loss.
+    pub similarity_alpha: f64,
+    /// Threshold of Eq. 2.
+    pub similarity_threshold: f64,
+    /// Peak learning rate (Adam), cosine-decayed to 5 % of it.
+    pub lr: f64,
+    /// Seed of initialisation and batch sampling.
+    pub seed: u64,
+    /// Validate every this many iterations (0 = never).
+    pub validate_every: u64,
+    /// Checkpoint every this many iterations (0 = only at the end).
+    pub checkpoint_every: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        TrainConfig {
+            alpha: 0.25,
+            iterations: 1000,
+            batch: 16,
+            sequence: 8,
+            lambda: 0.1,
+            continuity: "triplet".into(),
+            similarity_alpha: 0.25,
+            similarity_threshold: 0.05,
+            lr: 2e-3,
+            seed: 1,
+            validate_every: 100,
+            checkpoint_every: 250,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// The continuity loss selected.
+    pub fn continuity_kind(&self) -> Result<Continuity, TrainError> {
+        match self.continuity.as_str() {
+            "triplet" => Ok(Continuity::Triplet),
+            "similarity" => Ok(Continuity::Similarity {
+                alpha: self.similarity_alpha,
+                threshold: self.similarity_threshold,
+            }),
+            other => Err(TrainError::Config(format!(
+                "continuity loss {other:?} is unknown: use \"triplet\" (Eq. 6) or \"similarity\" (Eq. 2)"
+            ))),
+        }
+    }
+}
+
+/// Training failed.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Bad parameters or data.
+    #[error("{0}")]
+    Config(String),
+    /// Checkpoint I/O.
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint {
+        /// The file.
+        path: PathBuf,
+        /// What failed.
+        message: String,
+    },
+}
+
+/// One point of the validation curve.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CurvePoint {
+    /// Iteration.
+    pub iteration: u64,
+    /// Training loss (labeled part) averaged since the previous point.
+    pub train_mse: f64,
+    /// Continuity loss averaged since the previous point.
+    pub train_continuity: f64,
+    /// Validation metrics.
+    pub val: crate::eval::Metrics,
+}
+
+/// State saved beside a checkpoint.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct CheckpointState {
+    /// Iterations done.
+    pub iteration: u64,
+    /// The configuration.
+    pub config: TrainConfig,
+    /// Validation curve so far.
+    pub curve: Vec<CurvePoint>,
+    /// Wall-clock seconds so far.
+    pub seconds: f64,
+}
+
+/// Files of a checkpoint in `dir`.
+pub fn checkpoint_paths(dir: &Path) -> (PathBuf, PathBuf, PathBuf) {
+    (
+        dir.join("model.bpk"),
+        dir.join("optimizer.bpk"),
+        dir.join("state.json"),
+    )
+}
+
+/// Batch of `indices` as a tensor plus its `(cos, sin)` targets.
+fn batch(data: &Dataset, indices: &[usize], augs: &[Augment]) -> (Vec<f32>, Vec<f32>) {
+    let mut x = Vec::with_capacity(indices.len() * hde_shm_types::CROP_TENSOR_LEN);
+    let mut y = Vec::with_capacity(indices.len() * 2);
+    for (&i, aug) in indices.iter().zip(augs) {
+        let c = &data.crops[i];
+        push_tensor(&mut x, &c.pixels, *aug);
+        let t = aug.theta(c.theta.unwrap_or(0.0));
+        y.push(t.cos());
+        y.push(t.sin());
+    }
+    (x, y)
+}
+
+fn to_tensor(x: Vec<f32>, n: usize, device: &Device) -> Tensor<4> {
+    let s = hde_shm_types::CROP_SIZE;
+    Tensor::<4>::from_data(TensorData::new(x, [n, 3, s, s]), device)
+}
+
+/// Everything a training run needs besides the data.
+pub struct Trainer {
+    /// The configuration.
+    pub config: TrainConfig,
+    /// The network (on an autodiff device).
+    pub model: HeadingNet,
+    optim: ModuleOptimizer,
+    device: Device,
+    /// Iterations done.
+    pub iteration: u64,
+    /// Validation curve.
+    pub curve: Vec<CurvePoint>,
+    /// Seconds spent so far.
+    pub seconds: f64,
+}
+
+impl Trainer {
+    /// A new run, or a resumed one if `checkpoint` holds a checkpoint.
+    /// `init` optionally starts from another run's weights (fine-tuning).
+    pub fn new(
+        config: TrainConfig,
+        checkpoint: Option<&Path>,
+        init: Option<&Path>,
+    ) -> Result<Trainer, TrainError> {
+        config.continuity_kind()?;
+        let device = Device::default().autodiff();
+        device.seed(config.seed);
+        let mut model = HeadingNet::new(config.alpha, &device);
+        let mut optim = AdamConfig::new().init();
+        let mut t = Trainer {
+            config,
+            model: model.clone(),
+            optim: AdamConfig::new().init(),
+            device,
+            iteration: 0,
+            curve: Vec::new(),
+            seconds: 0.0,
+        };
+        if let Some(path) = init {
+            model = model
+                .try_load_file(path)
+                .map_err(|e| TrainError::Checkpoint {
+                    path: path.to_owned(),
+                    message: e.to_string(),
+                })?;
+        }
+        if let Some(dir) = checkpoint {
+            let (m, o, s) = checkpoint_paths(dir);
+            if s.is_file() {
+                let ck = |p: &Path, e: String| TrainError::Checkpoint {
+                    path: p.to_owned(),
+                    message: e,
+                };
+                let text = std::fs::read_to_string(&s).map_err(|e| ck(&s, e.to_string()))?;
+                let state: CheckpointState =
+                    serde_json::from_str(&text).map_err(|e| ck(&s, e.to_string()))?;
+                if state.config.alpha != t.config.alpha {
+                    return Err(ck(
+                        &s,
+                        format!(
+                            "was trained with alpha {}, not {}",
+                            state.config.alpha, t.config.alpha
+                        ),
+                    ));
+                }
+                model = model.try_load_file(&m).map_err(|e| ck(&m, e.to_string()))?;
+                optim = optim.load(&o).map_err(|e| ck(&o, e.to_string()))?;
+                t.iteration = state.iteration;
+                t.curve = state.curve;
+                t.seconds = state.seconds;
+            }
+        }
+        t.model = model;
+        t.optim = optim;
+        Ok(t)
+    }
+
+    /// Saves model, optimizer state and progress into `dir`.
+    pub fn checkpoint(&self, dir: &Path) -> Result<(), TrainError> {
+        std::fs::create_dir_all(dir).map_err(|e| TrainError::Checkpoint {
+            path: dir.to_owned(),
+            message: e.to_string(),
+        })?;
+        let (m, o, s) = checkpoint_paths(dir);
+        let ck = |p: &Path, e: String| TrainError::Checkpoint {
+            path: p.to_owned(),
+            message: e,
+        };
+        self.model
+            .clone()
+            .save_file(&m)
+            .map_err(|e| ck(&m, e.to_string()))?;
+        self.optim.save(&o).map_err(|e| ck(&o, e.to_string()))?;
+        let state = CheckpointState {
+            iteration: self.iteration,
+            config: self.config.clone(),
+            curve: self.curve.clone(),
+            seconds: self.seconds,
+        };
+        let text = serde_json::to_string_pretty(&state).map_err(|e| ck(&s, e.to_string()))?;
+        std::fs::write(&s, text).map_err(|e| ck(&s, e.to_string()))
+    }
+
+    fn lr(&self, it: u64) -> f64 {
+        let warmup = 50.min(self.config.iterations / 10).max(1);
+        let peak = self.config.lr;
+        if it < warmup {
+            return peak * (it + 1) as f64 / warmup as f64;
+        }
+        let p = (it - warmup) as f64 / (self.config.iterations - warmup).max(1) as f64;
+        peak * (0.05 + 0.95 * 0.5 * (1.0 + (std::f64::consts::PI * p.min(1.0)).cos()))
+    }
+
+    /// Runs iterations until `config.iterations`, validating on `val` and
+    /// checkpointing into `checkpoint_dir`; `on_step(iteration, mse,
+    /// continuity)` reports progress.
+    pub fn run(
+        &mut self,
+        data: &Dataset,
+        val: &Dataset,
+        checkpoint_dir: Option<&Path>,
+        mut on_step: impl FnMut(u64, f64, f64),
+        mut on_validate: impl FnMut(&CurvePoint),
+    ) -> Result<(), TrainError> {
+        let labeled = data.labeled();
+        if labeled.is_empty() {
+            return Err(TrainError::Config(
+                "the training data has no labeled crop".into(),
+            ));
+        }
+        let seq_len = self.config.sequence;
+        let windows = if seq_len >= 3 && self.config.lambda > 0.0 {
+            data.windows(seq_len)
+        } else {
+            Vec::new()
+        };
+        if seq_len >= 3 && self.config.lambda > 0.0 && windows.is_empty() {
+            return Err(TrainError::Config(format!(
+                "no sequence of {seq_len} consecutive frames in the data"
+            )));
+        }
+        let kind = self.config.continuity_kind()?;
+        let (mut acc_mse, mut acc_cont, mut acc_n) = (0.0, 0.0, 0u64);
+        let started = Instant::now();
+        let seconds0 = self.seconds;
+        while self.iteration < self.config.iterations {
+            let it = self.iteration;
+            let mut rng = ChaCha8Rng::seed_from_u64(
+                self.config.seed ^ it.wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            );
+            let idx: Vec<usize> = (0..self.config.batch)
+                .map(|_| labeled[rng.random_range(0..labeled.len())])
+                .collect();
+            let mut augs: Vec<Augment> =
+                (0..idx.len()).map(|_| Augment::random(&mut rng)).collect();
+            let mut all = idx.clone();
+            if !windows.is_empty() {
+                let start = windows[rng.random_range(0..windows.len())];
+                // One augmentation for the whole sequence keeps it continuous.
+                let a = Augment::random(&mut rng);
+                all.extend(start..start + seq_len);
+                augs.extend(std::iter::repeat_n(a, seq_len));
+            }
+            let (x, y) = batch(data, &all, &augs);
+            let n = all.len();
+            let out = self.model.forward(to_tensor(x, n, &self.device));
+            let nl = idx.len();
+            let target = Tensor::<2>::from_data(
+                TensorData::new(y[..nl * 2].to_vec(), [nl, 2]),
+                &self.device,
+            );
+            let l_mse = loss::mse(out.clone().narrow(0, 0, nl), target);
+            let mse_v: f64 = l_mse.clone().into_scalar::<f32>() as f64;
+            let (loss, cont_v) = if windows.is_empty() {
+                (l_mse, 0.0)
+            } else {
+                let l_u = loss::continuity(out.narrow(0, nl, seq_len), kind, &self.device);
+                let v = l_u.clone().into_scalar::<f32>() as f64;
+                (l_mse + l_u.mul_scalar(self.config.lambda), v)
+            };
+            let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+            let lr = self.lr(it);
+            self.model = self.optim.step(lr, self.model.clone(), grads);
+            self.iteration += 1;
+            self.seconds = seconds0 + started.elapsed().as_secs_f64();
+            acc_mse += mse_v;
+            acc_cont += cont_v;
+            acc_n += 1;
+            on_step(self.iteration, mse_v, cont_v);
+            let last = self.iteration == self.config.iterations;
+            let ve = self.config.validate_every;
+            if (ve > 0 && self.iteration % ve == 0) || last {
+                let metrics =
+                    crate::eval::evaluate_burn(&self.model.valid(), val, &Device::default());
+                let p = CurvePoint {
+                    iteration: self.iteration,
+                    train_mse: acc_mse / acc_n.max(1) as f64,
+                    train_continuity: acc_cont / acc_n.max(1) as f64,
+                    val: metrics,
+                };
+                on_validate(&p);
+                self.curve.push(p);
+                (acc_mse, acc_cont, acc_n) = (0.0, 0.0, 0);
+            }
+            let ce = self.config.checkpoint_every;
+            if let Some(dir) = checkpoint_dir {
+                if (ce > 0 && self.iteration % ce == 0) || last {
+                    self.checkpoint(dir)?;
+                }
+            }
+        }
+        Ok(())
+    }
+}

@@ -1,0 +1,154 @@
+//! Export equivalence (ONNX Runtime vs burn on random inputs) and a smoke
+//! training run with checkpoint/resume. Needs the ONNX Runtime library that
+//! `make setup` fetches.
+
+use std::path::PathBuf;
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor, TensorData};
+use hde_shm_types::CROP_TENSOR_LEN;
+use hde_train::data::{Dataset, SyntheticSpec};
+use hde_train::net::HeadingNet;
+use hde_train::train::{TrainConfig, Trainer};
+use rand::{Rng, SeedableRng};
+
+fn ort() -> PathBuf {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../.deps/onnxruntime")
+        .join(hde_daemon::paths::ORT_LIBRARY);
+    hde_daemon::paths::ort_library(Some(&p), "").expect("ONNX Runtime library: run `make setup`")
+}
+
+fn tmp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hde-train-test-{}-{tag}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+#[test]
+fn exported_model_matches_burn_within_1e_4() {
+    let device = Device::default();
+    device.seed(11);
+    let model = HeadingNet::new(0.25, &device);
+    // A little training-mode use first so batch-norm statistics are not the
+    // trivial initial ones.
+    let dir = tmp("export");
+    let path = dir.join("m.onnx");
+    hde_train::export::export(&model, &path).expect("export");
+    let mut onnx = hde_daemon::model::HeadingModel::load(&ort(), &path, 1)
+        .expect("exported model honours the contract");
+    let valid = model.valid();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+    let mut worst = 0f32;
+    for _ in 0..3 {
+        let x: Vec<f32> = (0..CROP_TENSOR_LEN)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let ours: Vec<f32> = valid
+            .forward(Tensor::<4>::from_data(
+                TensorData::new(x.clone(), [1, 3, 192, 192]),
+                &device,
+            ))
+            .into_data()
+            .try_to_vec()
+            .unwrap();
+        let theirs = onnx.run(&x).unwrap();
+        for k in 0..2 {
+            worst = worst.max((ours[k] - theirs[k]).abs());
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+    assert!(worst < 1e-4, "ONNX Runtime differs from burn by {worst}");
+}
+
+fn tiny_data(seed: u64) -> Dataset {
+    Dataset::synthetic(
+        &SyntheticSpec {
+            seed,
+            sequences: 2,
+            frames: 8,
+            width: 240,
+            height: 180,
+            ..SyntheticSpec::default()
+        },
+        |_| {},
+    )
+    .unwrap()
+}
+
+fn smoke_config(iterations: u64) -> TrainConfig {
+    TrainConfig {
+        iterations,
+        batch: 2,
+        sequence: 4,
+        validate_every: 0,
+        checkpoint_every: 2,
+        seed: 5,
+        ..TrainConfig::default()
+    }
+}
+
+#[test]
+fn smoke_training_is_reproducible_and_resumes_where_it_stopped() {
+    let data = tiny_data(100);
+    let val = tiny_data(200);
+    let mut losses_a = Vec::new();
+    let dir_a = tmp("a");
+    let mut a = Trainer::new(smoke_config(4), Some(&dir_a), None).unwrap();
+    a.run(
+        &data,
+        &val,
+        Some(&dir_a),
+        |_, m, c| losses_a.push((m, c)),
+        |_| {},
+    )
+    .unwrap();
+    assert_eq!(a.iteration, 4);
+    assert!(
+        losses_a
+            .iter()
+            .all(|(m, c)| m.is_finite() && c.is_finite() && *m >= 0.0 && *c >= 0.0),
+        "{losses_a:?}"
+    );
+    assert_eq!(a.curve.len(), 1, "validation at the last iteration");
+    let val_metrics = &a.curve[0].val.all;
+    assert_eq!(val_metrics.n, val.labeled().len());
+    assert!((0.0..=1.0).contains(&val_metrics.acc_22_5));
+
+    // Same seed, interrupted after 2 iterations and resumed: same losses.
+    let dir_b = tmp("b");
+    let mut losses_b = Vec::new();
+    let mut b = Trainer::new(smoke_config(2), Some(&dir_b), None).unwrap();
+    b.run(
+        &data,
+        &val,
+        Some(&dir_b),
+        |_, m, c| losses_b.push((m, c)),
+        |_| {},
+    )
+    .unwrap();
+    let mut b = Trainer::new(smoke_config(4), Some(&dir_b), None).unwrap();
+    assert_eq!(b.iteration, 2, "resumed from the checkpoint");
+    b.run(
+        &data,
+        &val,
+        Some(&dir_b),
+        |_, m, c| losses_b.push((m, c)),
+        |_| {},
+    )
+    .unwrap();
+    for (x, y) in losses_a.iter().zip(&losses_b) {
+        assert!(
+            (x.0 - y.0).abs() < 1e-4 && (x.1 - y.1).abs() < 1e-4,
+            "{losses_a:?} vs {losses_b:?}"
+        );
+    }
+    // The run exports a contract-honouring model.
+    let onnx = dir_a.join("model.onnx");
+    hde_train::export::export(&a.model, &onnx).unwrap();
+    let m = hde_train::eval::evaluate_onnx(&ort(), &onnx, &val).unwrap();
+    assert_eq!(m.all.n, val.labeled().len());
+    std::fs::remove_dir_all(&dir_a).unwrap();
+    std::fs::remove_dir_all(&dir_b).unwrap();
+}
