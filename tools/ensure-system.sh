@@ -6,6 +6,7 @@ packages=(
   build-essential   # cc for -sys crates
   pkg-config
   python3-pip       # fetches the ONNX Runtime wheel from PyPI
+  fonts-dejavu-core # text in hde-train's report plots
 )
 missing=()
 for p in "${packages[@]}"; do

@@ -188,7 +188,7 @@ impl Dataset {
             let (w, h) = (cfg.width as usize, cfg.height as usize);
             let mut scene = Scene::new(cfg)?;
             let mut rgb = vec![0u8; w * h * 3];
-            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x5eed_0f_b0c5);
+            let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x005e_ed0f_b0c5);
             for f in 0..spec.frames {
                 let st = scene.state_at(f as u64 * spec.step);
                 scene.render(&st, &mut rgb, w * 3)?;

@@ -9,13 +9,15 @@
 //!   loss = L_l + λ·L_u, checkpoints and resume;
 //! * [`eval`]: MSE, AngleDiff, accuracy at π/8 and π/4, through burn or
 //!   through ONNX Runtime on the exported model;
-//! * [`export`]: ONNX honouring the daemon's model contract.
+//! * [`export`]: ONNX honouring the daemon's model contract;
+//! * [`experiment`]: the label-efficiency experiment of the paper's Figure 4.
 //!
 //! burn stays out of the daemon: this crate depends on the daemon's library
 //! (for the crop kernel and the ONNX Runtime path), never the other way.
 
 pub mod data;
 pub mod eval;
+pub mod experiment;
 pub mod export;
 pub mod loss;
 pub mod net;

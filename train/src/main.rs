@@ -26,6 +26,11 @@ enum Command {
     Train(TrainArgs),
     /// Evaluate an exported ONNX model through ONNX Runtime.
     Eval(EvalArgs),
+    /// Experiments of the paper.
+    Experiment {
+        #[command(subcommand)]
+        which: ExperimentCommand,
+    },
     /// Export a checkpoint to ONNX.
     Export {
         /// Checkpoint folder (from `train --out`).
@@ -35,6 +40,41 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
+}
+
+#[derive(Subcommand)]
+enum ExperimentCommand {
+    /// Supervised vs semi-supervised with 100 %, 10 % and 1 % of the labels
+    /// (same steps and seeds); writes a table and a plot into a report.
+    LabelEfficiency(ExperimentArgs),
+}
+
+#[derive(Args)]
+struct ExperimentArgs {
+    /// Training dataset folder.
+    #[arg(long, default_value = "runs/data/train")]
+    data: PathBuf,
+    /// Validation dataset folder.
+    #[arg(long, default_value = "runs/data/val")]
+    val: PathBuf,
+    /// Report to (re)write; its text outside the results markers is kept.
+    #[arg(long, default_value = "train/REPORT.md")]
+    report: PathBuf,
+    /// Iterations per run.
+    #[arg(long, default_value_t = 300)]
+    iterations: u64,
+    /// Validate every N iterations.
+    #[arg(long, default_value_t = 25)]
+    validate_every: u64,
+    /// Width multiplier.
+    #[arg(long, default_value_t = 0.25)]
+    alpha: f64,
+    /// Seed (the same for every run).
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Label fractions.
+    #[arg(long, value_delimiter = ',', default_value = "1.0,0.1,0.01")]
+    fractions: Vec<f64>,
 }
 
 #[derive(Args)]
@@ -208,10 +248,22 @@ fn train(a: TrainArgs) -> Result<()> {
             pb.set_message(format!("mse {mse:.4} cont {cont:.4}"));
         },
         |p| {
-            pb.println(format!(
-                "iter {:6}  train mse {:.4}  val mse {:.4}  AngleDiff {:.1} deg  acc22.5 {:.3}  acc45 {:.3}",
-                p.iteration, p.train_mse, p.val.all.mse, p.val.all.angle_diff_deg, p.val.all.acc_22_5, p.val.all.acc_45
-            ))
+            let line = format!(
+                "iter {:6}  train mse {:.4}  cont {:.4}  val mse {:.4}  AngleDiff {:.1} deg  acc22.5 {:.3}  acc45 {:.3}  ({:.0} s)",
+                p.iteration,
+                p.train_mse,
+                p.train_continuity,
+                p.val.all.mse,
+                p.val.all.angle_diff_deg,
+                p.val.all.acc_22_5,
+                p.val.all.acc_45,
+                pb.elapsed().as_secs_f64()
+            );
+            if pb.is_hidden() {
+                eprintln!("{line}");
+            } else {
+                pb.println(line);
+            }
         },
     )?;
     pb.finish_and_clear();
@@ -239,8 +291,90 @@ fn eval(a: EvalArgs) -> Result<()> {
     Ok(())
 }
 
+const BEGIN: &str = "<!-- results:begin (written by `hde-train experiment label-efficiency`) -->";
+const END: &str = "<!-- results:end -->";
+
+fn experiment(a: ExperimentArgs) -> Result<()> {
+    let data = load(&a.data)?;
+    let val = load(&a.val)?;
+    let base = TrainConfig {
+        alpha: a.alpha,
+        iterations: a.iterations,
+        validate_every: a.validate_every,
+        seed: a.seed,
+        ..TrainConfig::default()
+    };
+    let total = a.fractions.len() as u64 * 2 * a.iterations;
+    let pb = bar(total, "experiment");
+    let done = std::cell::Cell::new(0u64);
+    let runs = hde_train::experiment::label_efficiency(
+        &data,
+        &val,
+        &base,
+        &a.fractions,
+        |i, of, r| {
+            done.set(done.get() + a.iterations);
+            let v = r
+                .curve
+                .last()
+                .map(|p| p.val.all.clone())
+                .unwrap_or_default();
+            let line = format!(
+                "run {i}/{of} {}: val MSE {:.4}, acc22.5 {:.3} ({:.0} s)",
+                r.name(),
+                v.mse,
+                v.acc_22_5,
+                r.seconds
+            );
+            if pb.is_hidden() {
+                eprintln!("{line}");
+            } else {
+                pb.println(line);
+            }
+        },
+        |it| pb.set_position(done.get() + it),
+    )?;
+    pb.finish_and_clear();
+    let dir = a.report.parent().unwrap_or(Path::new("."));
+    let png = dir.join("label-efficiency.png");
+    hde_train::experiment::plot(&runs, &png)?;
+    std::fs::write(
+        dir.join("label-efficiency.json"),
+        serde_json::to_string_pretty(&runs)?,
+    )?;
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let results = format!(
+        "{BEGIN}\n\nCommand: `hde-train experiment label-efficiency --data {} --val {} --iterations {} --alpha {} --seed {}`\n\
+         ({} training crops, {} validation crops; {} CPU cores; batch 16 labeled + one 8-frame unlabeled sequence per \
+         iteration for the semi-supervised runs, λ = {}, triplet continuity loss (Eq. 6)).\n\n{}\n![validation loss curves](label-efficiency.png)\n\n{END}",
+        a.data.display(),
+        a.val.display(),
+        a.iterations,
+        a.alpha,
+        a.seed,
+        data.crops.len(),
+        val.labeled().len(),
+        cores,
+        base.lambda,
+        hde_train::experiment::table(&runs),
+    );
+    let old = std::fs::read_to_string(&a.report).unwrap_or_default();
+    let text = match (old.find(BEGIN), old.find(END)) {
+        (Some(b), Some(e)) if e > b => format!("{}{results}{}", &old[..b], &old[e + END.len()..]),
+        _ => format!("# hde-train report\n\n## Label efficiency (the paper's Figure 4, on synthetic data)\n\n{results}\n"),
+    };
+    std::fs::write(&a.report, text)?;
+    eprintln!("wrote {} and {}", a.report.display(), png.display());
+    Ok(())
+}
+
 fn main() -> Result<()> {
     match Cli::parse().command {
+        Command::Experiment {
+            which: ExperimentCommand::LabelEfficiency(a),
+        } => experiment(a),
         Command::GenSynthetic(a) => gen(a),
         Command::Train(a) => train(a),
         Command::Eval(a) => eval(a),

@@ -343,7 +343,7 @@ impl Trainer {
             on_step(self.iteration, mse_v, cont_v);
             let last = self.iteration == self.config.iterations;
             let ve = self.config.validate_every;
-            if (ve > 0 && self.iteration % ve == 0) || last {
+            if (ve > 0 && self.iteration.is_multiple_of(ve)) || last {
                 let metrics =
                     crate::eval::evaluate_burn(&self.model.valid(), val, &Device::default());
                 let p = CurvePoint {
@@ -358,7 +358,7 @@ impl Trainer {
             }
             let ce = self.config.checkpoint_every;
             if let Some(dir) = checkpoint_dir {
-                if (ce > 0 && self.iteration % ce == 0) || last {
+                if (ce > 0 && self.iteration.is_multiple_of(ce)) || last {
                     self.checkpoint(dir)?;
                 }
             }

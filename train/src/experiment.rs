@@ -1,0 +1,250 @@
+//! The label-efficiency experiment of the paper's Figure 4 on synthetic
+//! data: supervised vs semi-supervised training with a fraction of the
+//! labels, same steps and seeds; a Markdown table and a PNG of the
+//! validation loss curves.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use plotters::prelude::*;
+use serde::{Deserialize, Serialize};
+
+use crate::data::Dataset;
+use crate::train::{CurvePoint, TrainConfig, TrainError, Trainer};
+
+/// Font used for the plot's text (Debian's fonts-dejavu-core, installed by
+/// setup).
+pub const FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+
+/// One training run of the experiment.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct Run {
+    /// Share of labels kept.
+    pub fraction: f64,
+    /// Semi-supervised (continuity loss on) or supervised.
+    pub semi: bool,
+    /// Labels actually used.
+    pub labels: usize,
+    /// Validation curve.
+    pub curve: Vec<CurvePoint>,
+    /// Training seconds.
+    pub seconds: f64,
+}
+
+impl Run {
+    /// "semi-supervised, 10 %".
+    pub fn name(&self) -> String {
+        format!(
+            "{}, {}% labels",
+            if self.semi {
+                "semi-supervised"
+            } else {
+                "supervised"
+            },
+            self.fraction * 100.0
+        )
+    }
+}
+
+/// Runs supervised and semi-supervised training for each label fraction.
+/// `base` gives iterations, seed, α, λ; `report(i, of, run)` after each run.
+pub fn label_efficiency(
+    data: &Dataset,
+    val: &Dataset,
+    base: &TrainConfig,
+    fractions: &[f64],
+    mut report: impl FnMut(usize, usize, &Run),
+    mut step: impl FnMut(u64),
+) -> Result<Vec<Run>, TrainError> {
+    let mut runs = Vec::new();
+    let total = fractions.len() * 2;
+    for &fraction in fractions {
+        let mut d = data.clone();
+        d.keep_labels(fraction, base.seed);
+        for semi in [false, true] {
+            let cfg = TrainConfig {
+                sequence: if semi { base.sequence.max(3) } else { 0 },
+                lambda: if semi { base.lambda } else { 0.0 },
+                checkpoint_every: 0,
+                ..base.clone()
+            };
+            let mut t = Trainer::new(cfg, None, None)?;
+            t.run(&d, val, None, |it, _, _| step(it), |_| {})?;
+            let run = Run {
+                fraction,
+                semi,
+                labels: d.labeled().len(),
+                curve: t.curve.clone(),
+                seconds: t.seconds,
+            };
+            report(runs.len() + 1, total, &run);
+            runs.push(run);
+        }
+    }
+    Ok(runs)
+}
+
+/// Plotting failed.
+#[derive(Debug, thiserror::Error)]
+#[error("cannot draw {path}: {message}")]
+pub struct PlotError {
+    path: String,
+    message: String,
+}
+
+/// Draws the validation-MSE curves of `runs` into a PNG.
+pub fn plot(runs: &[Run], path: &Path) -> Result<(), PlotError> {
+    let err = |m: String| PlotError {
+        path: path.display().to_string(),
+        message: m,
+    };
+    let font =
+        std::fs::read(FONT).map_err(|e| err(format!("font {FONT}: {e} (run `make setup`)")))?;
+    let font: &'static [u8] = Box::leak(font.into_boxed_slice());
+    plotters::style::register_font("sans-serif", FontStyle::Normal, font)
+        .map_err(|_| err("font is not a TrueType font".into()))?;
+    let root = BitMapBackend::new(path, (900, 560)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let max_it = runs
+        .iter()
+        .flat_map(|r| r.curve.iter().map(|p| p.iteration))
+        .max()
+        .unwrap_or(1);
+    let max_mse = runs
+        .iter()
+        .flat_map(|r| r.curve.iter().map(|p| p.val.all.mse))
+        .fold(0.1f64, f64::max)
+        * 1.05;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(
+            "Validation MSE: supervised (thin) vs semi-supervised (thick)",
+            ("sans-serif", 20),
+        )
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0u64..max_it, 0f64..max_mse)
+        .map_err(|e| err(e.to_string()))?;
+    chart
+        .configure_mesh()
+        .x_desc("iteration")
+        .y_desc("validation MSE (cos, sin)")
+        .draw()
+        .map_err(|e| err(e.to_string()))?;
+    let colors = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+    ];
+    let mut fractions: Vec<f64> = runs.iter().map(|r| r.fraction).collect();
+    fractions.dedup();
+    for r in runs {
+        let ci = fractions.iter().position(|&f| f == r.fraction).unwrap_or(0) % colors.len();
+        let color = colors[ci];
+        let width = if r.semi { 3 } else { 1 };
+        chart
+            .draw_series(LineSeries::new(
+                r.curve.iter().map(|p| (p.iteration, p.val.all.mse)),
+                color.stroke_width(width),
+            ))
+            .map_err(|e| err(e.to_string()))?
+            .label(r.name())
+            .legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width))
+            });
+    }
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .label_font(("sans-serif", 14))
+        .draw()
+        .map_err(|e| err(e.to_string()))?;
+    root.present().map_err(|e| err(e.to_string()))
+}
+
+/// The Markdown table of the final validation metrics.
+pub fn table(runs: &[Run]) -> String {
+    let mut s = String::from(
+        "| labels | method | labeled crops | val MSE | AngleDiff (deg) | acc < 22.5° | acc < 45° | train s |\n|---|---|---|---|---|---|---|---|\n",
+    );
+    for r in runs {
+        let Some(last) = r.curve.last() else { continue };
+        let v = &last.val.all;
+        let _ = writeln!(
+            s,
+            "| {}% | {} | {} | {:.4} | {:.1} | {:.3} | {:.3} | {:.0} |",
+            r.fraction * 100.0,
+            if r.semi {
+                "semi-supervised"
+            } else {
+                "supervised"
+            },
+            r.labels,
+            v.mse,
+            v.angle_diff_deg,
+            v.acc_22_5,
+            v.acc_45,
+            r.seconds
+        );
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::eval::{ClassMetrics, Metrics};
+
+    fn run(fraction: f64, semi: bool, scale: f64) -> Run {
+        Run {
+            fraction,
+            semi,
+            labels: (1000.0 * fraction) as usize,
+            curve: (1..=10)
+                .map(|i| CurvePoint {
+                    iteration: i * 10,
+                    train_mse: 0.0,
+                    train_continuity: 0.0,
+                    val: Metrics {
+                        all: ClassMetrics {
+                            n: 100,
+                            mse: scale / i as f64,
+                            acc_22_5: 0.1 * i as f64 / scale,
+                            ..ClassMetrics::default()
+                        },
+                        ..Metrics::default()
+                    },
+                })
+                .collect(),
+            seconds: 12.0,
+        }
+    }
+
+    #[test]
+    fn report_table_and_plot_are_written() {
+        let runs = vec![
+            run(1.0, false, 1.0),
+            run(1.0, true, 0.8),
+            run(0.1, false, 1.5),
+            run(0.1, true, 1.2),
+        ];
+        let t = table(&runs);
+        assert_eq!(t.lines().count(), 2 + runs.len());
+        assert!(
+            t.contains("| 10% | semi-supervised | 100 | 0.1200 |"),
+            "{t}"
+        );
+        let path = std::env::temp_dir().join(format!("hde-plot-{}.png", std::process::id()));
+        plot(&runs, &path).expect("plot (needs fonts-dejavu-core from `make setup`)");
+        let bytes = std::fs::read(&path).unwrap();
+        let _ = std::fs::remove_file(&path);
+        assert_eq!(&bytes[1..4], b"PNG");
+        assert!(
+            bytes.len() > 5000,
+            "a near-empty image: {} bytes",
+            bytes.len()
+        );
+    }
+}
