@@ -132,6 +132,8 @@ pub struct SyntheticSpec {
     pub height: u32,
     /// Jitter the ground-truth box like an imperfect detector.
     pub box_jitter: bool,
+    /// Camera range, metres.
+    pub range_m: (f64, f64),
 }
 
 impl Default for SyntheticSpec {
@@ -144,6 +146,7 @@ impl Default for SyntheticSpec {
             width: 480,
             height: 360,
             box_jitter: true,
+            range_m: (5.0, 60.0),
         }
     }
 }
@@ -180,7 +183,7 @@ impl Dataset {
                 width: spec.width,
                 height: spec.height,
                 actor: kind,
-                range_m: (5.0, 40.0),
+                range_m: spec.range_m,
                 elevation_deg: (5.0, 75.0),
                 noise: 1.0 + (seed % 5) as f64,
                 ..SceneConfig::default()
@@ -216,8 +219,15 @@ impl Dataset {
                 let Ok((t, _)) = crop_to_vec(&frame, &b, &BoxLimits::default()) else {
                     continue;
                 };
+                let mut pixels = to_pixels(&t);
+                // Motion blur on about a third of the crops (drone or actor
+                // motion during exposure), as in the paper's Figure 3.
+                if rng.random_bool(0.3) {
+                    let angle: f64 = rng.random_range(0.0..std::f64::consts::TAU);
+                    motion_blur(&mut pixels, angle, rng.random_range(2..7));
+                }
                 crops.push(Crop {
-                    pixels: to_pixels(&t),
+                    pixels,
                     theta: Some(st.truth.theta_image as f32),
                     class: if kind == ActorKind::Person { 1 } else { 2 },
                     sequence: s,
@@ -351,6 +361,42 @@ impl Dataset {
     }
 }
 
+/// Averages each pixel with its neighbours along direction `angle` over
+/// `len` pixels (a linear motion-blur kernel), clamping at the border.
+pub fn motion_blur(pixels: &mut [u8], angle: f64, len: usize) {
+    if len < 2 {
+        return;
+    }
+    let src = pixels.to_vec();
+    let (dx, dy) = (angle.cos(), angle.sin());
+    let offsets: Vec<(isize, isize)> = (0..len)
+        .map(|k| {
+            let t = k as f64 - (len - 1) as f64 / 2.0;
+            (
+                (t * dx + 0.5).floor() as isize,
+                (t * dy + 0.5).floor() as isize,
+            )
+        })
+        .collect();
+    let n = CROP_SIZE as isize;
+    for y in 0..n {
+        for x in 0..n {
+            let mut acc = [0u32; 3];
+            for &(ox, oy) in &offsets {
+                let (sx, sy) = ((x + ox).clamp(0, n - 1), (y + oy).clamp(0, n - 1));
+                let i = ((sy * n + sx) * 3) as usize;
+                for c in 0..3 {
+                    acc[c] += src[i + c] as u32;
+                }
+            }
+            let o = ((y * n + x) * 3) as usize;
+            for c in 0..3 {
+                pixels[o + c] = (acc[c] / len as u32) as u8;
+            }
+        }
+    }
+}
+
 fn read_png(path: &Path) -> Result<Vec<u8>, DataError> {
     let file = std::fs::File::open(path).map_err(io(path))?;
     let bad = |message: String| DataError::Image {
@@ -453,6 +499,7 @@ mod tests {
                 frames: 4,
                 width: 320,
                 height: 240,
+                range_m: (5.0, 20.0),
                 ..SyntheticSpec::default()
             },
             |_| {},
@@ -517,6 +564,23 @@ mod tests {
         assert!(
             (f.theta(t).cos() + t.cos()).abs() < 1e-6 && (f.theta(t).sin() - t.sin()).abs() < 1e-6
         );
+    }
+
+    #[test]
+    fn motion_blur_smears_along_its_direction_only() {
+        // A single bright column blurred horizontally spreads sideways but
+        // not up or down.
+        let mut p = vec![0u8; CROP_BYTES];
+        for y in 0..CROP_SIZE {
+            let i = (y * CROP_SIZE + 96) * 3;
+            p[i..i + 3].copy_from_slice(&[240, 240, 240]);
+        }
+        motion_blur(&mut p, 0.0, 4);
+        let at = |x: usize, y: usize| p[(y * CROP_SIZE + x) * 3];
+        assert_eq!(at(96, 50), 60);
+        assert_eq!(at(95, 50), 60);
+        assert_eq!(at(90, 50), 0);
+        assert_eq!(at(96, 0), at(96, 191));
     }
 
     #[test]

@@ -184,7 +184,7 @@ fn gen(a: GenArgs) -> Result<()> {
         step: a.step,
         width: a.width,
         height: a.height,
-        box_jitter: true,
+        ..SyntheticSpec::default()
     };
     let pb = bar(a.sequences as u64, "rendering");
     let data = Dataset::synthetic(&spec, |s| pb.set_position(s as u64))?;
