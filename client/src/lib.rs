@@ -180,16 +180,8 @@ impl PoseSubscriber {
     /// Takes every pose that arrived; returns the newest of them.
     fn drain(&mut self) -> Result<Option<ActorPose>, ClientError> {
         let mut newest = None;
-        while let Some(s) = self
-            .subscriber
-            .receive()
-            .map_err(|e| ClientError::Receive(format!("{e:?}")))?
-        {
-            newest = Some(*s.payload());
-            self.received += 1;
-        }
-        if newest.is_some() {
-            self.latest = newest;
+        while let Some(p) = self.next()? {
+            newest = Some(p);
         }
         Ok(newest)
     }
@@ -200,15 +192,33 @@ impl PoseSubscriber {
         Ok(self.latest)
     }
 
-    /// Waits up to `timeout` for a new pose and returns the newest one that
-    /// arrived (older ones queued meanwhile are skipped: a planner wants the
-    /// present). `None` on timeout.
-    pub fn wait(&mut self, timeout: Duration) -> Result<Option<ActorPose>, ClientError> {
-        if let Some(p) = self.drain()? {
-            return Ok(Some(p));
-        }
+    /// Takes the next pose in order, if one is queued.
+    fn next(&mut self) -> Result<Option<ActorPose>, ClientError> {
+        let Some(s) = self
+            .subscriber
+            .receive()
+            .map_err(|e| ClientError::Receive(format!("{e:?}")))?
+        else {
+            return Ok(None);
+        };
+        let p = *s.payload();
+        self.received += 1;
+        self.latest = Some(p);
+        Ok(Some(p))
+    }
+
+    /// Calls `take` until it yields a pose, sleeping on the listener between
+    /// tries, for at most `timeout`.
+    fn wait_with(
+        &mut self,
+        timeout: Duration,
+        take: fn(&mut Self) -> Result<Option<ActorPose>, ClientError>,
+    ) -> Result<Option<ActorPose>, ClientError> {
         let deadline = monotonic_ns().saturating_add(timeout.as_nanos() as u64);
         loop {
+            if let Some(p) = take(self)? {
+                return Ok(Some(p));
+            }
             let now = monotonic_ns();
             if now >= deadline {
                 return Ok(None);
@@ -216,35 +226,20 @@ impl PoseSubscriber {
             self.listener
                 .timed_wait(|_| {}, Duration::from_nanos(deadline - now))
                 .map_err(|e| ClientError::Receive(format!("{e:?}")))?;
-            if let Some(p) = self.drain()? {
-                return Ok(Some(p));
-            }
         }
+    }
+
+    /// Waits up to `timeout` for a new pose and returns the newest one that
+    /// arrived (older ones queued meanwhile are skipped: a planner wants the
+    /// present). `None` on timeout.
+    pub fn wait(&mut self, timeout: Duration) -> Result<Option<ActorPose>, ClientError> {
+        self.wait_with(timeout, Self::drain)
     }
 
     /// Waits up to `timeout` for the next pose, returning every pose in
     /// order (none skipped), for recorders and tests.
     pub fn wait_each(&mut self, timeout: Duration) -> Result<Option<ActorPose>, ClientError> {
-        let deadline = monotonic_ns().saturating_add(timeout.as_nanos() as u64);
-        loop {
-            if let Some(s) = self
-                .subscriber
-                .receive()
-                .map_err(|e| ClientError::Receive(format!("{e:?}")))?
-            {
-                let p = *s.payload();
-                self.received += 1;
-                self.latest = Some(p);
-                return Ok(Some(p));
-            }
-            let now = monotonic_ns();
-            if now >= deadline {
-                return Ok(None);
-            }
-            self.listener
-                .timed_wait(|_| {}, Duration::from_nanos(deadline - now))
-                .map_err(|e| ClientError::Receive(format!("{e:?}")))?;
-        }
+        self.wait_with(timeout, Self::next)
     }
 
     /// Age of the newest pose: now − its capture time.
