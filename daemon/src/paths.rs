@@ -12,7 +12,7 @@ use std::path::{Path, PathBuf};
 /// File name of the ONNX Runtime library fetched by setup.
 pub const ORT_LIBRARY: &str = "libonnxruntime.so.1.31.1";
 /// File name of the bundled default model.
-pub const DEFAULT_MODEL: &str = "heading-standin.onnx";
+pub const DEFAULT_MODEL: &str = "heading-mobilenet-a025.onnx";
 
 /// Nothing was found where we looked.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

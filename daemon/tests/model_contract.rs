@@ -127,10 +127,11 @@ fn unreadable_models_are_load_errors_not_panics() {
 }
 
 #[test]
-fn the_bundled_model_computes_what_numpy_computes() {
-    let path = repo().join("models").join(hde_daemon::paths::DEFAULT_MODEL);
+fn the_stand_in_model_computes_what_numpy_computes() {
+    // expected.json holds numpy's outputs of the stand-in (models/standin/).
+    let path = repo().join("models/heading-standin.onnx");
     let mut model =
-        HeadingModel::load(&ort(), &path, 1).expect("bundled model honours the contract");
+        HeadingModel::load(&ort(), &path, 1).expect("stand-in model honours the contract");
     let text = std::fs::read_to_string(fixture("expected.json")).unwrap();
     let expected: serde_json::Value = serde_json::from_str(&text).unwrap();
     for (c, want) in expected.as_object().unwrap() {
@@ -148,4 +149,13 @@ fn the_bundled_model_computes_what_numpy_computes() {
         model.run(&[0.0; 10]).is_err(),
         "a short tensor must be refused"
     );
+}
+
+#[test]
+fn the_default_model_honours_the_contract_and_answers() {
+    let path = repo().join("models").join(hde_daemon::paths::DEFAULT_MODEL);
+    let mut model =
+        HeadingModel::load(&ort(), &path, 1).expect("default model honours the contract");
+    let out = model.run(&vec![0.1; CROP_TENSOR_LEN]).unwrap();
+    assert!(out.iter().all(|v| v.is_finite()));
 }
