@@ -37,10 +37,11 @@ fn car_run_reports_its_position_error() {
     let (s, _) = inst.run_frames(150, &[]);
     assert_eq!(s["frames"], 150, "{s}");
     assert!(s["poses"].as_u64().unwrap() >= 148, "{s}");
-    // With the footprint correction driven by the estimated heading, the
-    // error stays within the car's own half-length.
+    // Without the footprint correction the median is about 2 m (the box's
+    // bottom edge is the car's nearest corner); with it, driven by the
+    // estimated heading, it is a fraction of that.
     let median = s["position_error_m"]["median"].as_f64().unwrap();
-    assert!(median < 2.2, "car median position error {median} m: {s}");
+    assert!(median < 1.0, "car median position error {median} m: {s}");
     inst.assert_clean();
 }
 

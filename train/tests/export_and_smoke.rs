@@ -31,8 +31,6 @@ fn exported_model_matches_burn_within_1e_4() {
     let device = Device::default();
     device.seed(11);
     let model = HeadingNet::new(0.25, &device);
-    // A little training-mode use first so batch-norm statistics are not the
-    // trivial initial ones.
     let dir = tmp("export");
     let path = dir.join("m.onnx");
     hde_train::export::export(&model, &path).expect("export");
