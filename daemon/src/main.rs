@@ -107,7 +107,7 @@ fn load_config(common: &Common) -> Result<Config> {
     Ok(cfg)
 }
 
-fn init_logging(stage: &str) {
+fn init_logging() {
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_env("HDE_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
     let _ = tracing_subscriber::fmt()
@@ -118,7 +118,6 @@ fn init_logging(stage: &str) {
         .try_init();
     // iceoryx2 logs through its own logger; keep it to errors (IOX2_LOG_LEVEL overrides).
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let _ = stage;
 }
 
 fn run(args: RunArgs) -> Result<()> {
@@ -192,11 +191,7 @@ fn stage(args: StageArgs) -> Result<()> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    let role = match &cli.command {
-        Command::Stage(a) => a.name.clone(),
-        _ => "supervisor".into(),
-    };
-    init_logging(&role);
+    init_logging();
     let result = match cli.command {
         Command::Run(a) => run(a),
         Command::Stage(a) => stage(a),

@@ -86,7 +86,19 @@ struct Proc {
     restarts: u64,
     backoff: Duration,
     restart_at: Option<Instant>,
-    finished: bool,
+}
+
+impl Proc {
+    fn started(stage: Stage, child: Child, at: Instant, backoff: Duration) -> Proc {
+        Proc {
+            stage,
+            child: Some(child),
+            started: at,
+            restarts: 0,
+            backoff,
+            restart_at: None,
+        }
+    }
 }
 
 /// Per-process counters from `stats`, summed over restarts.
@@ -314,15 +326,7 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
             if interrupted || t0.elapsed() > start_timeout {
                 // SIGTERM, not SIGKILL: the stage holds the request until
                 // its node and ports are complete, then exits cleanly.
-                procs.push(Proc {
-                    stage,
-                    child: Some(child),
-                    started: t0,
-                    restarts: 0,
-                    backoff: min_backoff,
-                    restart_at: None,
-                    finished: false,
-                });
+                procs.push(Proc::started(stage, child, t0, min_backoff));
                 stop_all(&mut procs, cfg);
                 if interrupted {
                     return Ok(rec.summary(0, 0, 0));
@@ -334,15 +338,7 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
             }
         }
         info!(stage = stage.name(), pid, "stage running");
-        procs.push(Proc {
-            stage,
-            child: Some(child),
-            started: Instant::now(),
-            restarts: 0,
-            backoff: min_backoff,
-            restart_at: None,
-            finished: false,
-        });
+        procs.push(Proc::started(stage, child, Instant::now(), min_backoff));
     }
     info!(prefix = %cfg.instance.prefix, "pipeline running");
 
@@ -426,7 +422,6 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
             p.child = None;
             if p.stage == Stage::Capture && status.success() {
                 info!("source finished");
-                p.finished = true;
                 finished_at = Some(Instant::now());
                 continue;
             }
@@ -458,10 +453,7 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
         }
         if let Some(t) = finished_at {
             // Drain: every frame accounted for, or the pipeline went quiet.
-            let frames = frames_captured(&book, &rec);
-            let skipped = book.sum(Stage::Crop, |s| s.skipped + s.errors)
-                + book.sum(Stage::Infer, |s| s.errors);
-            let accounted = rec.pose_samples + skipped >= frames;
+            let accounted = rec.pose_samples + not_forwarded(&book) >= frames_captured(&book, &rec);
             let quiet = last_pose_at.elapsed() > Duration::from_millis(500)
                 && t.elapsed() > Duration::from_millis(500);
             if accounted || quiet || t.elapsed() > Duration::from_secs(5) {
@@ -478,10 +470,14 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
     }
     let frames = frames_captured(&book, &rec);
     let restarts = procs.iter().map(|p| p.restarts).sum();
-    let skipped =
-        book.sum(Stage::Crop, |s| s.skipped + s.errors) + book.sum(Stage::Infer, |s| s.errors);
-    let dropped = frames.saturating_sub(rec.pose_samples + skipped);
+    let dropped = frames.saturating_sub(rec.pose_samples + not_forwarded(&book));
     Ok(rec.summary(frames, restarts, dropped))
+}
+
+/// Frames the stages deliberately did not turn into a pose sample (no actor,
+/// a rejected box, a failed inference): not drops.
+fn not_forwarded(book: &StatsBook) -> u64 {
+    book.sum(Stage::Crop, |s| s.skipped + s.errors) + book.sum(Stage::Infer, |s| s.errors)
 }
 
 fn frames_captured(book: &StatsBook, rec: &Recorder) -> u64 {

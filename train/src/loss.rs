@@ -119,7 +119,7 @@ mod tests {
     }
 
     #[test]
-    fn similarity_loss_tolerates_the_threshold_and_weights_close_pairs() {
+    fn similarity_loss_tolerates_the_threshold_and_weights_pairs_by_frame_distance() {
         let kind = Continuity::Similarity {
             alpha: 0.5,
             threshold: 0.1,
@@ -129,10 +129,12 @@ mod tests {
             value(continuity(f, kind, &d)) < 1e-6,
             "within the threshold"
         );
-        let (near, d) = seq(&[(1.0, 0.0), (0.0, 1.0), (0.0, 1.0), (0.0, 1.0)]);
-        let (far, d2) = seq(&[(1.0, 0.0), (1.0, 0.0), (1.0, 0.0), (0.0, 1.0)]);
-        // The same jump costs more between neighbours-of-many than at the end.
-        assert!(value(continuity(near, kind, &d)) > 0.0);
-        assert!(value(continuity(far, kind, &d2)) > 0.0);
+        // A jump after the first frame: pairs (0,1) and (0,2) are √2 apart,
+        // weighted e^{-0.5} and e^{-1}, each counted in both orders, over the
+        // 3·2 ordered pairs.
+        let (f, d) = seq(&[(1.0, 0.0), (0.0, 1.0), (0.0, 1.0)]);
+        let expected = 2.0 * ((-0.5f64).exp() + (-1.0f64).exp()) * (2f64.sqrt() - 0.1) / 6.0;
+        let got = value(continuity(f, kind, &d)) as f64;
+        assert!((got - expected).abs() < 1e-4, "{got} vs {expected}");
     }
 }

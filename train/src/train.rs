@@ -179,54 +179,47 @@ impl Trainer {
         config.continuity_kind()?;
         let device = Device::default().autodiff();
         device.seed(config.seed);
+        let ck = |p: &Path, e: String| TrainError::Checkpoint {
+            path: p.to_owned(),
+            message: e,
+        };
         let mut model = HeadingNet::new(config.alpha, &device);
         let mut optim = AdamConfig::new().init();
-        let mut t = Trainer {
-            config,
-            model: model.clone(),
-            optim: AdamConfig::new().init(),
-            device,
-            iteration: 0,
-            curve: Vec::new(),
-            seconds: 0.0,
-        };
         if let Some(path) = init {
             model = model
                 .try_load_file(path)
-                .map_err(|e| TrainError::Checkpoint {
-                    path: path.to_owned(),
-                    message: e.to_string(),
-                })?;
+                .map_err(|e| ck(path, e.to_string()))?;
         }
+        let mut state = None;
         if let Some(dir) = checkpoint {
             let (m, o, s) = checkpoint_paths(dir);
             if s.is_file() {
-                let ck = |p: &Path, e: String| TrainError::Checkpoint {
-                    path: p.to_owned(),
-                    message: e,
-                };
                 let text = std::fs::read_to_string(&s).map_err(|e| ck(&s, e.to_string()))?;
-                let state: CheckpointState =
+                let st: CheckpointState =
                     serde_json::from_str(&text).map_err(|e| ck(&s, e.to_string()))?;
-                if state.config.alpha != t.config.alpha {
+                if st.config.alpha != config.alpha {
                     return Err(ck(
                         &s,
                         format!(
                             "was trained with alpha {}, not {}",
-                            state.config.alpha, t.config.alpha
+                            st.config.alpha, config.alpha
                         ),
                     ));
                 }
                 model = model.try_load_file(&m).map_err(|e| ck(&m, e.to_string()))?;
                 optim = optim.load(&o).map_err(|e| ck(&o, e.to_string()))?;
-                t.iteration = state.iteration;
-                t.curve = state.curve;
-                t.seconds = state.seconds;
+                state = Some(st);
             }
         }
-        t.model = model;
-        t.optim = optim;
-        Ok(t)
+        Ok(Trainer {
+            config,
+            model,
+            optim,
+            device,
+            iteration: state.as_ref().map_or(0, |s| s.iteration),
+            seconds: state.as_ref().map_or(0.0, |s| s.seconds),
+            curve: state.map(|s| s.curve).unwrap_or_default(),
+        })
     }
 
     /// Saves model, optimizer state and progress into `dir`.

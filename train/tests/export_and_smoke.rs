@@ -30,7 +30,20 @@ fn tmp(tag: &str) -> PathBuf {
 fn exported_model_matches_burn_within_1e_4() {
     let device = Device::default();
     device.seed(11);
-    let model = HeadingNet::new(0.25, &device);
+    // A few training-mode forward passes move the batch-norm running
+    // statistics away from their identity start, so the export is checked
+    // with non-trivial normalisation.
+    let train_device = Device::default().autodiff();
+    let model = HeadingNet::new(0.25, &train_device);
+    for k in 0..3 {
+        let x: Vec<f32> = (0..2 * CROP_TENSOR_LEN)
+            .map(|i| ((i * 7 + k) % 13) as f32 / 6.5 - 1.0)
+            .collect();
+        let _ = model.forward(Tensor::<4>::from_data(
+            TensorData::new(x, [2, 3, 192, 192]),
+            &train_device,
+        ));
+    }
     let dir = tmp("export");
     let path = dir.join("m.onnx");
     hde_train::export::export(&model, &path).expect("export");
