@@ -9,7 +9,8 @@
 //!   loss = L_l + λ·L_u, checkpoints and resume;
 //! * [`eval`]: MSE, AngleDiff, accuracy at π/8 and π/4, through burn or
 //!   through ONNX Runtime on the exported model;
-//! * [`export`]: ONNX honouring the daemon's model contract;
+//! * [`export`]: ONNX honouring the daemon's model contract, and [`import`]
+//!   its weights back for fine-tuning a shipped model;
 //! * [`experiment`]: the label-efficiency experiment of the paper's Figure 4.
 //!
 //! burn stays out of the daemon: this crate depends on the daemon's library
@@ -19,6 +20,7 @@ pub mod data;
 pub mod eval;
 pub mod experiment;
 pub mod export;
+pub mod import;
 pub mod loss;
 pub mod net;
 pub mod train;

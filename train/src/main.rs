@@ -114,7 +114,8 @@ struct TrainArgs {
     /// there is resumed.
     #[arg(long)]
     out: PathBuf,
-    /// Start from this checkpoint's weights (fine-tuning).
+    /// Start from these weights (fine-tuning): another run's folder, its
+    /// model.bpk, or an exported .onnx model (e.g. the bundled default).
     #[arg(long)]
     init: Option<PathBuf>,
     /// Keep only this fraction of the labels (the rest become unlabeled).
@@ -229,10 +230,13 @@ fn train(a: TrainArgs) -> Result<()> {
         checkpoint_every: a.checkpoint_every,
         ..TrainConfig::default()
     };
-    let init = a
-        .init
-        .as_ref()
-        .map(|d| hde_train::train::checkpoint_paths(d).0);
+    let init = a.init.as_ref().map(|d| {
+        if d.is_dir() {
+            hde_train::train::checkpoint_paths(d).0
+        } else {
+            d.clone()
+        }
+    });
     let mut t = Trainer::new(cfg, Some(&a.out), init.as_deref())?;
     if t.iteration > 0 {
         eprintln!("resuming at iteration {}", t.iteration);

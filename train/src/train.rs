@@ -96,6 +96,9 @@ pub enum TrainError {
         /// What failed.
         message: String,
     },
+    /// Fine-tuning from an exported ONNX model.
+    #[error(transparent)]
+    Import(#[from] crate::import::ImportError),
 }
 
 /// One point of the validation curve.
@@ -170,7 +173,8 @@ pub struct Trainer {
 
 impl Trainer {
     /// A new run, or a resumed one if `checkpoint` holds a checkpoint.
-    /// `init` optionally starts from another run's weights (fine-tuning).
+    /// `init` optionally starts from other weights (fine-tuning): a burn
+    /// model file (`model.bpk` of another run) or an exported `.onnx` model.
     pub fn new(
         config: TrainConfig,
         checkpoint: Option<&Path>,
@@ -186,9 +190,13 @@ impl Trainer {
         let mut model = HeadingNet::new(config.alpha, &device);
         let mut optim = AdamConfig::new().init();
         if let Some(path) = init {
-            model = model
-                .try_load_file(path)
-                .map_err(|e| ck(path, e.to_string()))?;
+            model = if path.extension().is_some_and(|e| e == "onnx") {
+                crate::import::load_onnx_weights(model, path)?
+            } else {
+                model
+                    .try_load_file(path)
+                    .map_err(|e| ck(path, e.to_string()))?
+            };
         }
         let mut state = None;
         if let Some(dir) = checkpoint {

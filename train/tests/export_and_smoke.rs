@@ -26,14 +26,12 @@ fn tmp(tag: &str) -> PathBuf {
     d
 }
 
-#[test]
-fn exported_model_matches_burn_within_1e_4() {
-    let device = Device::default();
-    device.seed(11);
-    // A few training-mode forward passes move the batch-norm running
-    // statistics away from their identity start, so the export is checked
-    // with non-trivial normalisation.
+/// A fresh network whose batch-norm running statistics were moved away from
+/// their identity start by a few training-mode forward passes, so export and
+/// import are checked with non-trivial normalisation.
+fn model_with_statistics(seed: u64) -> HeadingNet {
     let train_device = Device::default().autodiff();
+    train_device.seed(seed);
     let model = HeadingNet::new(0.25, &train_device);
     for k in 0..3 {
         let x: Vec<f32> = (0..2 * CROP_TENSOR_LEN)
@@ -44,6 +42,70 @@ fn exported_model_matches_burn_within_1e_4() {
             &train_device,
         ));
     }
+    model
+}
+
+/// The network's output on a deterministic pseudo-random crop.
+fn output(model: &HeadingNet, seed: u64) -> Vec<f32> {
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let x: Vec<f32> = (0..CROP_TENSOR_LEN)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    model
+        .valid()
+        .forward(Tensor::<4>::from_data(
+            TensorData::new(x, [1, 3, 192, 192]),
+            &Device::default(),
+        ))
+        .into_data()
+        .try_to_vec()
+        .unwrap()
+}
+
+#[test]
+fn onnx_weights_load_back_exactly_and_fine_tuning_starts_from_them() {
+    let model = model_with_statistics(21);
+    let dir = tmp("import");
+    let path = dir.join("m.onnx");
+    hde_train::export::export(&model, &path).expect("export");
+    let fresh = HeadingNet::new(0.25, &Device::default().autodiff());
+    assert_ne!(output(&fresh, 4), output(&model, 4), "a fresh net differs");
+    let loaded = hde_train::import::load_onnx_weights(fresh, &path).expect("import");
+    assert_eq!(output(&loaded, 4), output(&model, 4));
+    assert_eq!(output(&loaded, 5), output(&model, 5));
+
+    // A trainer initialised from the .onnx file starts from those weights.
+    let t = Trainer::new(smoke_config(1), None, Some(&path)).unwrap();
+    assert_eq!(output(&t.model, 4), output(&model, 4));
+
+    // Another width does not fit, and says which tensor.
+    let wide = HeadingNet::new(0.5, &Device::default().autodiff());
+    let err = hde_train::import::load_onnx_weights(wide, &path).unwrap_err();
+    assert!(
+        matches!(err, hde_train::import::ImportError::Mismatch { ref name, .. } if name == "stem.conv.weight"),
+        "{err}"
+    );
+    // Not ONNX at all.
+    let junk = dir.join("junk.onnx");
+    std::fs::write(&junk, b"\x08\x07not a model").unwrap();
+    let fresh = HeadingNet::new(0.25, &Device::default().autodiff());
+    let err = hde_train::import::load_onnx_weights(fresh, &junk).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            hde_train::import::ImportError::NotOnnx { .. }
+                | hde_train::import::ImportError::Missing { .. }
+        ),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn exported_model_matches_burn_within_1e_4() {
+    let device = Device::default();
+    device.seed(11);
+    let model = model_with_statistics(11);
     let dir = tmp("export");
     let path = dir.join("m.onnx");
     hde_train::export::export(&model, &path).expect("export");
