@@ -246,6 +246,15 @@ pub fn quantile_of(v: &mut [u64], q: f64) -> u64 {
     v[rank - 1]
 }
 
+/// How often this stage process was restarted before, as the supervisor
+/// says in `HDE_RESTARTS` (0 when absent or malformed).
+fn restarts_from_env() -> u32 {
+    std::env::var(crate::supervisor::RESTARTS_ENV)
+        .ok()
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(0)
+}
+
 /// Publishes a stage's [`StageStats`] about once a second and on state
 /// changes.
 pub struct StatsReporter {
@@ -264,6 +273,7 @@ impl StatsReporter {
             stats: StageStats {
                 stage: stage as u32,
                 pid: std::process::id(),
+                restarts: restarts_from_env(),
                 ..Default::default()
             },
             work: Window::default(),

@@ -29,6 +29,7 @@ pub mod crop;
 pub mod geometry;
 pub mod ipc;
 pub mod model;
+pub mod notify;
 pub mod paths;
 pub mod source;
 pub mod stages;

@@ -21,6 +21,7 @@ use tracing::{error, info, warn};
 
 use crate::config::Config;
 use crate::ipc::{self, Svc};
+use crate::notify::Notifier;
 use crate::summary::{Recorder, Summary};
 
 /// Stages in start order (downstream first).
@@ -30,6 +31,13 @@ pub const START_ORDER: [Stage; 4] = [Stage::Raycast, Stage::Infer, Stage::Crop, 
 pub const CONFIG_ENV: &str = "HDE_CONFIG_TOML";
 /// Environment variable carrying the run's timeline epoch to capture.
 pub const EPOCH_ENV: &str = "HDE_EPOCH_NS";
+/// Environment variable telling a stage how often it was restarted before
+/// (reported in `StageStats::restarts`).
+pub const RESTARTS_ENV: &str = "HDE_RESTARTS";
+
+/// A stage whose last `stats` sample is older than this is stuck (stages
+/// report every [`crate::stages::STATS_PERIOD`]).
+pub const STATS_STALE: Duration = Duration::from_secs(3);
 
 /// The supervisor could not run.
 #[derive(Debug, thiserror::Error)]
@@ -105,10 +113,13 @@ impl Proc {
 #[derive(Default)]
 struct StatsBook {
     latest: HashMap<u32, StageStats>,
+    /// When each stage (by discriminant) last reported.
+    seen_at: HashMap<u32, Instant>,
 }
 
 impl StatsBook {
     fn add(&mut self, s: StageStats) {
+        self.seen_at.insert(s.stage, Instant::now());
         self.latest.insert(s.pid, s);
     }
     fn sum(&self, stage: Stage, f: impl Fn(&StageStats) -> u64) -> u64 {
@@ -193,9 +204,15 @@ pub fn remaining_services(cfg: &Config) -> Vec<String> {
 }
 
 /// Runs the pipeline until a signal or until the source finishes; returns
-/// the summary.
+/// the summary. Under systemd (`$NOTIFY_SOCKET`) it reports `READY=1` once
+/// every stage runs and the first pose arrived, `WATCHDOG=1` while the
+/// pipeline is healthy, `STATUS=` once a second and `STOPPING=1`.
 pub fn run(opts: &RunOptions) -> Result<Summary, SupervisorError> {
     let cfg = &opts.config;
+    let notifier = Notifier::from_env().unwrap_or_else(|e| {
+        warn!(error = %e, error_kind = "notify", "not notifying the service manager");
+        Notifier::disabled()
+    });
     let cleaned = clean_dead_nodes(cfg, true)?;
     if cleaned > 0 {
         info!(
@@ -204,7 +221,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, SupervisorError> {
         );
     }
     // All ports are dropped when `supervise` returns, before the clean-up.
-    let summary = supervise(opts)?;
+    let summary = supervise(opts, &notifier)?;
     clean_dead_nodes(cfg, false)?;
     let left = remaining_services(cfg);
     if !left.is_empty() {
@@ -213,7 +230,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, SupervisorError> {
     Ok(summary)
 }
 
-fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
+fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, SupervisorError> {
     let cfg = &opts.config;
     let node = ipc::node(cfg, "supervisor")?;
     let names = ServiceNames::new(&cfg.instance.prefix).map_err(|e| SupervisorError::Spawn {
@@ -239,13 +256,19 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
     let toml = cfg.to_toml();
     // The capture timeline's epoch, once the first capture reported it.
     let epoch = std::cell::Cell::new(None::<u64>);
-    let spawn = |stage: Stage| -> Result<Child, SupervisorError> {
+    let spawn = |stage: Stage, restarts: u64| -> Result<Child, SupervisorError> {
         let mut cmd = Command::new(&opts.exe);
         cmd.arg("stage").arg(stage.name());
         if stage == Stage::Infer {
             cmd.args(&opts.infer_args);
         }
-        cmd.env(CONFIG_ENV, &toml).env_remove(EPOCH_ENV);
+        cmd.env(CONFIG_ENV, &toml)
+            .env(RESTARTS_ENV, restarts.to_string())
+            .env_remove(EPOCH_ENV);
+        // Only the main process talks to the service manager.
+        for v in crate::notify::ENV_VARS {
+            cmd.env_remove(v);
+        }
         if let (Stage::Capture, Some(e)) = (stage, epoch.get()) {
             cmd.env(EPOCH_ENV, e.to_string());
         }
@@ -296,7 +319,8 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
     // next (upstream) one starts.
     let mut interrupted = false;
     for stage in START_ORDER {
-        let mut child = spawn(stage)?;
+        notify_status(notifier, &format!("starting stage {}", stage.name()));
+        let mut child = spawn(stage, 0)?;
         let pid = child.id();
         let t0 = Instant::now();
         loop {
@@ -306,10 +330,7 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
                     Duration::from_millis(50),
                 )
                 .map_err(|e| SupervisorError::WaitSet(format!("{e:?}")))?;
-            if matches!(
-                r,
-                WaitSetRunResult::Interrupt | WaitSetRunResult::TerminationRequest
-            ) {
+            if stop_requested(&ws, r) {
                 interrupted = true;
             }
             drain_stats(&mut book);
@@ -327,6 +348,7 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
                 // SIGTERM, not SIGKILL: the stage holds the request until
                 // its node and ports are complete, then exits cleanly.
                 procs.push(Proc::started(stage, child, t0, min_backoff));
+                notify_stopping(notifier, "stopping during start-up");
                 stop_all(&mut procs, cfg);
                 if interrupted {
                     return Ok(rec.summary(0, 0, 0));
@@ -347,6 +369,8 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
     let mut live_lat: Vec<u64> = Vec::new();
     let mut finished_at: Option<Instant> = None;
     let mut last_pose_at = Instant::now();
+    let mut watch = Watch::new(cfg.source.fps, notifier.watchdog_interval());
+    notify_status(notifier, "all stages running; waiting for the first pose");
     loop {
         let mut woke_stats = false;
         let mut woke_poses = false;
@@ -361,10 +385,7 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
                 CallbackProgression::Continue
             })
             .map_err(|e| SupervisorError::WaitSet(format!("{e:?}")))?;
-        if matches!(
-            r,
-            WaitSetRunResult::Interrupt | WaitSetRunResult::TerminationRequest
-        ) {
+        if stop_requested(&ws, r) {
             info!("stop requested");
             break;
         }
@@ -374,18 +395,30 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
                 rec.truth(*t.payload());
             }
         }
+        if woke_stats {
+            drain_stats(&mut book);
+        }
         if woke_poses {
             poses_in.drain_events();
+            let mut first_seq = None;
             while let Ok(Some(p)) = poses_in.sub.receive() {
                 last_pose_at = Instant::now();
+                first_seq.get_or_insert(p.meta.seq);
                 if let Some(lat) = rec.pose(p.payload()) {
                     live_poses += 1;
                     live_lat.push(lat);
                 }
             }
-        }
-        if woke_stats {
-            drain_stats(&mut book);
+            if let Some(seq) = first_seq {
+                watch.pose_arrived(unaccounted(&book, &rec));
+                if !watch.ready {
+                    watch.ready = true;
+                    info!(seq, "pipeline ready: first pose received");
+                    if let Err(e) = notifier.ready("running: first pose received") {
+                        warn!(error = %e, error_kind = "notify", "cannot notify READY=1");
+                    }
+                }
+            }
         }
         if !ticked {
             continue;
@@ -395,7 +428,7 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
             let Some(child) = p.child.as_mut() else {
                 if p.restart_at.is_some_and(|t| Instant::now() >= t) {
                     let cleaned = clean_dead_nodes(cfg, false).unwrap_or(0);
-                    match spawn(p.stage) {
+                    match spawn(p.stage, p.restarts) {
                         Ok(c) => {
                             info!(
                                 stage = p.stage.name(),
@@ -409,7 +442,8 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
                             p.restart_at = None;
                         }
                         Err(e) => {
-                            error!(error = %e, "restart failed; retrying");
+                            error!(stage = p.stage.name(), error = %e, error_kind = "restart", "restart failed; retrying");
+                            watch.error(format!("restart of {} failed: {e}", p.stage.name()));
                             p.restart_at = Some(Instant::now() + p.backoff);
                         }
                     }
@@ -430,23 +464,34 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
                 p.backoff = min_backoff;
             }
             p.restarts += 1;
-            warn!(stage = p.stage.name(), status = %describe(status), restart_in_ms = p.backoff.as_millis() as u64, "stage died");
+            let status = describe(status);
+            warn!(stage = p.stage.name(), status = %status, error_kind = "stage_died", restart_in_ms = p.backoff.as_millis() as u64, "stage died");
+            watch.error(format!("stage {} died ({status})", p.stage.name()));
             p.restart_at = Some(Instant::now() + p.backoff);
             p.backoff = (p.backoff * 2).min(max_backoff);
         }
-        if opts.live && last_live.elapsed() >= Duration::from_secs(1) {
+        let problem = pipeline_problem(
+            &procs,
+            &book,
+            finished_at.is_some(),
+            last_pose_at.elapsed(),
+            unaccounted(&book, &rec),
+            &watch,
+        );
+        watch.judge(problem, notifier);
+        if last_live.elapsed() >= Duration::from_secs(1) {
             let secs = last_live.elapsed().as_secs_f64();
+            let fps = live_poses as f64 / secs;
             let p50 = crate::ipc::quantile_of(&mut live_lat, 0.5) as f64 / 1000.0;
             let p99 = crate::ipc::quantile_of(&mut live_lat, 0.99) as f64 / 1000.0;
             let restarts: u64 = procs.iter().map(|p| p.restarts).sum();
-            println!(
-                "fps {:5.1}  latency p50 {:7.0} us  p99 {:7.0} us  poses {:6}  restarts {}",
-                live_poses as f64 / secs,
-                p50,
-                p99,
-                rec.poses,
-                restarts
-            );
+            if opts.live {
+                println!(
+                    "fps {:5.1}  latency p50 {:7.0} us  p99 {:7.0} us  poses {:6}  restarts {}",
+                    fps, p50, p99, rec.poses, restarts
+                );
+            }
+            notify_status(notifier, &watch.status_line(fps, p50, p99, restarts));
             live_poses = 0;
             live_lat.clear();
             last_live = Instant::now();
@@ -462,6 +507,14 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
         }
     }
 
+    notify_stopping(
+        notifier,
+        if finished_at.is_some() {
+            "source finished; stopping"
+        } else {
+            "stop requested; stopping"
+        },
+    );
     stop_all(&mut procs, cfg);
     // Final stats and poses published while stopping.
     drain_stats(&mut book);
@@ -472,6 +525,169 @@ fn supervise(opts: &RunOptions) -> Result<Summary, SupervisorError> {
     let restarts = procs.iter().map(|p| p.restarts).sum();
     let dropped = frames.saturating_sub(rec.pose_samples + not_forwarded(&book));
     Ok(rec.summary(frames, restarts, dropped))
+}
+
+/// Captured frames that are neither a pose sample nor deliberately skipped
+/// yet (in flight, or lost).
+fn unaccounted(book: &StatsBook, rec: &Recorder) -> u64 {
+    frames_captured(book, rec).saturating_sub(rec.pose_samples + not_forwarded(book))
+}
+
+/// What the watchdog and `STATUS=` know between ticks.
+struct Watch {
+    /// `READY=1` was sent (the first pose arrived).
+    ready: bool,
+    /// Poses may pause this long before the pipeline counts as stuck.
+    pose_stale: Duration,
+    /// Frames that may be unaccounted for without a pose (stats arrive once
+    /// a second, so counters of different stages disagree by up to that).
+    slack: u64,
+    /// [`unaccounted`] when the last pose arrived.
+    unaccounted_at_pose: u64,
+    /// Ping period; `None` when no watchdog is asked for.
+    interval: Option<Duration>,
+    last_ping: Option<Instant>,
+    /// Why the pipeline is unhealthy, if it is.
+    problem: Option<String>,
+    /// The last error, for `STATUS=`.
+    last_error: Option<(String, Instant)>,
+}
+
+impl Watch {
+    fn new(fps: f64, interval: Option<Duration>) -> Watch {
+        let period = Duration::from_secs_f64(1.0 / fps.max(0.001));
+        Watch {
+            ready: false,
+            pose_stale: (period * 10).max(Duration::from_secs(1)),
+            slack: (fps * 1.5).ceil() as u64 + 5,
+            unaccounted_at_pose: 0,
+            interval,
+            last_ping: None,
+            problem: None,
+            last_error: None,
+        }
+    }
+
+    fn pose_arrived(&mut self, unaccounted: u64) {
+        self.unaccounted_at_pose = unaccounted;
+    }
+
+    fn error(&mut self, e: String) {
+        self.last_error = Some((e, Instant::now()));
+    }
+
+    /// Records the health verdict of this tick; pings the watchdog while
+    /// healthy (after `READY=1`) and logs each change.
+    fn judge(&mut self, problem: Option<String>, notifier: &Notifier) {
+        match (&self.problem, &problem) {
+            (None, Some(p)) => {
+                warn!(problem = %p, error_kind = "unhealthy", "pipeline unhealthy; watchdog pings paused");
+                self.error(p.clone());
+            }
+            (Some(_), None) => info!("pipeline healthy again"),
+            _ => {}
+        }
+        self.problem = problem;
+        let (Some(interval), true, None) = (self.interval, self.ready, &self.problem) else {
+            return;
+        };
+        if self.last_ping.is_some_and(|t| t.elapsed() < interval) {
+            return;
+        }
+        self.last_ping = Some(Instant::now());
+        if let Err(e) = notifier.watchdog() {
+            warn!(error = %e, error_kind = "notify", "cannot notify WATCHDOG=1");
+        }
+    }
+
+    fn status_line(&self, fps: f64, p50_us: f64, p99_us: f64, restarts: u64) -> String {
+        let mut s = match (&self.problem, self.ready) {
+            (Some(p), _) => format!("degraded: {p}"),
+            (None, false) => "all stages running; waiting for the first pose".to_owned(),
+            (None, true) => format!(
+                "running: {fps:.1} fps, latency p50 {:.1} ms p99 {:.1} ms, {restarts} restarts",
+                p50_us / 1000.0,
+                p99_us / 1000.0
+            ),
+        };
+        if let Some((e, at)) = &self.last_error {
+            s.push_str(&format!(
+                "; last error {:.0} s ago: {e}",
+                at.elapsed().as_secs_f64()
+            ));
+        }
+        s
+    }
+}
+
+/// Why the pipeline is not healthy right now, or `None` when it is: every
+/// stage process is alive and reporting, and poses flow, or the source is
+/// legitimately idle (finished, or every frame since the last pose was
+/// deliberately skipped, e.g. no actor in view).
+fn pipeline_problem(
+    procs: &[Proc],
+    book: &StatsBook,
+    source_finished: bool,
+    pose_age: Duration,
+    unaccounted: u64,
+    watch: &Watch,
+) -> Option<String> {
+    if source_finished {
+        return None;
+    }
+    for p in procs {
+        if p.child.is_none() {
+            return Some(format!(
+                "stage {} is down (restart pending)",
+                p.stage.name()
+            ));
+        }
+    }
+    for p in procs {
+        // A restarted stage is judged from its start, not by its
+        // predecessor's last report.
+        let since = book
+            .seen_at
+            .get(&(p.stage as u32))
+            .map_or(p.started, |&t| t.max(p.started))
+            .elapsed();
+        if since > STATS_STALE {
+            return Some(format!(
+                "stage {} sent no stats for {:.1} s (stuck?)",
+                p.stage.name(),
+                since.as_secs_f64()
+            ));
+        }
+    }
+    let grown = unaccounted.saturating_sub(watch.unaccounted_at_pose);
+    if watch.ready && pose_age > watch.pose_stale && grown > watch.slack {
+        return Some(format!(
+            "no pose for {:.1} s while {grown} captured frames are unaccounted for",
+            pose_age.as_secs_f64()
+        ));
+    }
+    None
+}
+
+/// Whether a wait ended by SIGINT/SIGTERM (not by a stop and continue).
+fn stop_requested(ws: &WaitSet<Svc>, r: WaitSetRunResult) -> bool {
+    match r {
+        WaitSetRunResult::TerminationRequest => true,
+        WaitSetRunResult::Interrupt => crate::stages::termination_requested(ws),
+        _ => false,
+    }
+}
+
+fn notify_status(notifier: &Notifier, status: &str) {
+    if let Err(e) = notifier.status(status) {
+        warn!(error = %e, error_kind = "notify", "cannot notify STATUS=");
+    }
+}
+
+fn notify_stopping(notifier: &Notifier, status: &str) {
+    if let Err(e) = notifier.stopping(status) {
+        warn!(error = %e, error_kind = "notify", "cannot notify STOPPING=1");
+    }
 }
 
 /// Frames the stages deliberately did not turn into a pose sample (no actor,

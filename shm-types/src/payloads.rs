@@ -541,8 +541,10 @@ pub struct StageStats {
     pub state: u32,
     /// OS process id of the stage.
     pub pid: u32,
-    /// Reserved, zero.
-    pub _reserved: u32,
+    /// How often the supervisor restarted this stage before this process
+    /// (0 for the first; always 0 without a supervisor). Was a reserved,
+    /// zero field: same layout, so older peers read "no restarts".
+    pub restarts: u32,
     /// `CLOCK_MONOTONIC` when this sample was written.
     pub stamp_ns: u64,
     /// Samples received since the stage started.

@@ -312,3 +312,43 @@ pub fn last_json_line(child: &mut Child) -> serde_json::Value {
     serde_json::from_str(&last)
         .unwrap_or_else(|e| panic!("last line {last:?} is not JSON: {e}\n{s}"))
 }
+
+/// The children of `parent` as `(pid, argv)`, read from `/proc`.
+pub fn children_of(parent: i32) -> Vec<(i32, Vec<String>)> {
+    let mut found = Vec::new();
+    let Ok(rd) = std::fs::read_dir("/proc") else {
+        return found;
+    };
+    for e in rd.flatten() {
+        let Some(pid) = e.file_name().to_str().and_then(|s| s.parse::<i32>().ok()) else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{pid}/stat")) else {
+            continue;
+        };
+        // "pid (comm) state ppid ...": comm may hold spaces and parentheses.
+        let ppid = stat
+            .rsplit_once(')')
+            .and_then(|(_, rest)| rest.split_whitespace().nth(1))
+            .and_then(|p| p.parse::<i32>().ok());
+        if ppid != Some(parent) {
+            continue;
+        }
+        let argv = std::fs::read(format!("/proc/{pid}/cmdline"))
+            .unwrap_or_default()
+            .split(|&b| b == 0)
+            .filter(|a| !a.is_empty())
+            .map(|a| String::from_utf8_lossy(a).into_owned())
+            .collect();
+        found.push((pid, argv));
+    }
+    found
+}
+
+/// Pid of the `hde stage <stage>` process that is a child of `supervisor`.
+pub fn stage_child(supervisor: i32, stage: &str) -> Option<i32> {
+    children_of(supervisor)
+        .into_iter()
+        .find(|(_, argv)| argv.get(1..3) == Some(&["stage".to_owned(), stage.to_owned()][..]))
+        .map(|(pid, _)| pid)
+}

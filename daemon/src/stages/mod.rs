@@ -210,9 +210,22 @@ pub(crate) fn wait_once<F: FnMut(WaitSetAttachmentId<Svc>) -> CallbackProgressio
         .wait_and_process_once_with_timeout(f, timeout)
         .map_err(ws_err)?
     {
-        WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt => Ok(false),
+        WaitSetRunResult::TerminationRequest => Ok(false),
+        WaitSetRunResult::Interrupt => Ok(!termination_requested(ws)),
         WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => Ok(true),
     }
+}
+
+/// After a WaitSet reported `Interrupt`: whether it was SIGINT/SIGTERM.
+/// iceoryx2 reports every interrupted wait as `Interrupt`, also the one a
+/// stop and continue (SIGSTOP, SIGCONT: a debugger, job control, a frozen
+/// cgroup) causes; a real termination request is remembered by its signal
+/// handler and returned by the next wait before it sleeps.
+pub fn termination_requested(ws: &WaitSet<Svc>) -> bool {
+    matches!(
+        ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO),
+        Ok(WaitSetRunResult::TerminationRequest) | Err(_)
+    )
 }
 
 #[cfg(test)]

@@ -1,0 +1,256 @@
+//! `hde run` as a systemd service: the sd_notify protocol spoken through a
+//! real datagram socket in `NOTIFY_SOCKET` (READY=1 once the first pose went
+//! through, WATCHDOG=1 only while the pipeline is healthy, STATUS=, and
+//! STOPPING=1 on SIGTERM).
+
+use std::os::unix::net::UnixDatagram;
+use std::path::PathBuf;
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use hde_integration_tests::{last_json_line, signal, stage_child, wait_with_timeout, Instance};
+use nix::sys::signal::Signal;
+
+/// A fake service manager: every datagram received, with its arrival time.
+struct Manager {
+    path: PathBuf,
+    rx: mpsc::Receiver<(Instant, String)>,
+    log: Vec<(Instant, String)>,
+}
+
+impl Manager {
+    fn bind(tag: &str) -> Manager {
+        let path = std::env::temp_dir().join(format!("hde-{tag}-{}.sock", std::process::id()));
+        let _ = std::fs::remove_file(&path);
+        let sock = UnixDatagram::bind(&path).expect("bind notify socket");
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            let mut buf = vec![0u8; 4096];
+            // Ends when the test drops the receiver.
+            while let Ok(n) = sock.recv(&mut buf) {
+                let msg = String::from_utf8_lossy(&buf[..n]).into_owned();
+                if tx.send((Instant::now(), msg)).is_err() {
+                    break;
+                }
+            }
+        });
+        Manager {
+            path,
+            rx,
+            log: Vec::new(),
+        }
+    }
+
+    /// Waits up to `timeout` for a datagram with the line `line`; returns
+    /// its arrival time.
+    fn wait_for(&mut self, line: &str, timeout: Duration) -> Option<Instant> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            let (at, msg) = self.rx.recv_timeout(left).ok()?;
+            self.log.push((at, msg.clone()));
+            if msg.lines().any(|l| l == line) {
+                return Some(at);
+            }
+        }
+    }
+
+    /// Collects datagrams for `d`.
+    fn collect(&mut self, d: Duration) -> Vec<(Instant, String)> {
+        let deadline = Instant::now() + d;
+        let mut got = Vec::new();
+        while let Ok(m) = self
+            .rx
+            .recv_timeout(deadline.saturating_duration_since(Instant::now()))
+        {
+            self.log.push(m.clone());
+            got.push(m);
+        }
+        got
+    }
+
+    /// Waits until no `WATCHDOG=1` arrived for `quiet`, for at most
+    /// `timeout`; returns when the silence began.
+    fn wait_for_silence(&mut self, quiet: Duration, timeout: Duration) -> Option<Instant> {
+        let t0 = Instant::now();
+        let mut since = Instant::now();
+        while t0.elapsed() < timeout {
+            match self.rx.recv_timeout(Duration::from_millis(100)) {
+                Ok((at, msg)) => {
+                    if msg.lines().any(|l| l == "WATCHDOG=1") {
+                        since = at;
+                    }
+                    self.log.push((at, msg));
+                }
+                Err(mpsc::RecvTimeoutError::Timeout) => {}
+                Err(mpsc::RecvTimeoutError::Disconnected) => return None,
+            }
+            if since.elapsed() >= quiet {
+                return Some(since);
+            }
+        }
+        None
+    }
+
+    fn statuses(&self) -> Vec<&str> {
+        self.log
+            .iter()
+            .flat_map(|(_, m)| m.lines())
+            .filter_map(|l| l.strip_prefix("STATUS="))
+            .collect()
+    }
+
+    fn dump(&self) -> String {
+        self.log
+            .iter()
+            .map(|(_, m)| m.replace('\n', " | "))
+            .collect::<Vec<_>>()
+            .join("\n")
+    }
+}
+
+impl Drop for Manager {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
+}
+
+fn pings(msgs: &[(Instant, String)]) -> usize {
+    msgs.iter()
+        .filter(|(_, m)| m.lines().any(|l| l == "WATCHDOG=1"))
+        .count()
+}
+
+#[test]
+fn ready_watchdog_while_healthy_silence_while_stuck_and_stopping() {
+    let inst = Instance::new("notify", "");
+    let mut mgr = Manager::bind("notify");
+    // A 2 s watchdog: the supervisor pings every 500 ms while healthy.
+    let mut run = inst
+        .hde(&["run", "--quiet"])
+        .env("NOTIFY_SOCKET", &mgr.path)
+        .env("WATCHDOG_USEC", "2000000")
+        .stdout(std::process::Stdio::piped())
+        .spawn()
+        .expect("start hde run");
+    let sup = run.id() as i32;
+
+    // READY=1 once every stage is connected and the first pose arrived.
+    let ready = mgr.wait_for("READY=1", Duration::from_secs(60));
+    assert!(ready.is_some(), "no READY=1:\n{}", mgr.dump());
+    for stage in ["capture", "crop", "infer", "raycast"] {
+        assert!(
+            stage_child(sup, stage).is_some(),
+            "READY=1 before stage {stage} ran"
+        );
+    }
+    assert_eq!(
+        pings(&mgr.log),
+        0,
+        "WATCHDOG=1 before READY=1:\n{}",
+        mgr.dump()
+    );
+
+    // Healthy: pings keep coming (8 expected in 4 s; a loaded machine may
+    // delay some) and STATUS= carries the frame rate.
+    let healthy = mgr.collect(Duration::from_secs(4));
+    assert!(
+        pings(&healthy) >= 3,
+        "only {} pings in 4 s while healthy:\n{}",
+        pings(&healthy),
+        mgr.dump()
+    );
+    assert!(
+        mgr.statuses().iter().any(|s| s.contains("fps")),
+        "no STATUS= with fps:\n{}",
+        mgr.dump()
+    );
+
+    // A stuck stage: infer (a child of the supervisor) is frozen; poses
+    // stop, its stats stop, and the pings must stop.
+    let infer = stage_child(sup, "infer").expect("infer is a child of the supervisor");
+    signal(infer, Signal::SIGSTOP);
+    let stopped_at = Instant::now();
+    let silence = mgr.wait_for_silence(Duration::from_secs(3), Duration::from_secs(30));
+    let Some(silence) = silence else {
+        signal(infer, Signal::SIGCONT);
+        panic!(
+            "WATCHDOG=1 pings went on while infer was stopped:\n{}",
+            mgr.dump()
+        );
+    };
+    eprintln!(
+        "pings stopped {:?} after SIGSTOP",
+        silence.saturating_duration_since(stopped_at)
+    );
+    assert!(
+        mgr.statuses().iter().any(|s| s.starts_with("degraded:")),
+        "STATUS= never said degraded:\n{}",
+        mgr.dump()
+    );
+
+    // Unfrozen, the pipeline is healthy again and the pings resume.
+    signal(infer, Signal::SIGCONT);
+    let resumed = mgr.wait_for("WATCHDOG=1", Duration::from_secs(30));
+    assert!(
+        resumed.is_some(),
+        "pings did not resume after SIGCONT:\n{}",
+        mgr.dump()
+    );
+    // A stop and continue is not a crash: the same process goes on.
+    assert_eq!(stage_child(sup, "infer"), Some(infer), "infer was replaced");
+
+    // SIGTERM: STOPPING=1, then a clean exit that leaves nothing behind.
+    signal(sup, Signal::SIGTERM);
+    let stopping = mgr.wait_for("STOPPING=1", Duration::from_secs(20));
+    assert!(stopping.is_some(), "no STOPPING=1:\n{}", mgr.dump());
+    let status = wait_with_timeout(&mut run, Duration::from_secs(30));
+    assert!(status.success(), "hde run exited with {status}");
+    let summary = last_json_line(&mut run);
+    assert_eq!(summary["restarts"], 0, "{summary}");
+    assert_eq!(
+        stage_child(sup, "infer"),
+        None,
+        "a stage outlived the supervisor"
+    );
+    inst.assert_clean();
+}
+
+#[test]
+fn stages_never_inherit_the_service_variables() {
+    // The supervisor is the only process that notifies: stages must not
+    // inherit NOTIFY_SOCKET (systemd would reject or misattribute them).
+    let inst = Instance::new("nonotify", "");
+    let mgr = Manager::bind("nonotify");
+    let mut run = inst
+        .hde(&["run", "--quiet"])
+        .env("NOTIFY_SOCKET", &mgr.path)
+        .env("WATCHDOG_USEC", "5000000")
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .expect("start hde run");
+    let sup = run.id() as i32;
+    let t0 = Instant::now();
+    let pid = loop {
+        if let Some(p) = stage_child(sup, "crop") {
+            break p;
+        }
+        assert!(t0.elapsed() < Duration::from_secs(30), "crop never started");
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    let env = std::fs::read(format!("/proc/{pid}/environ")).expect("stage environ");
+    let vars: Vec<String> = env
+        .split(|&b| b == 0)
+        .map(|v| String::from_utf8_lossy(v).into_owned())
+        .collect();
+    for v in ["NOTIFY_SOCKET=", "WATCHDOG_USEC=", "WATCHDOG_PID="] {
+        assert!(
+            !vars.iter().any(|e| e.starts_with(v)),
+            "stage crop inherited {v}"
+        );
+    }
+    assert!(vars.iter().any(|e| e == "HDE_RESTARTS=0"), "{vars:?}");
+    signal(sup, Signal::SIGTERM);
+    assert!(wait_with_timeout(&mut run, Duration::from_secs(30)).success());
+    inst.assert_clean();
+}
