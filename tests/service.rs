@@ -115,6 +115,10 @@ impl Drop for Manager {
     }
 }
 
+/// The tests of this file each run a whole pipeline; one at a time keeps
+/// their timing sane on a 2-core machine.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn pings(msgs: &[(Instant, String)]) -> usize {
     msgs.iter()
         .filter(|(_, m)| m.lines().any(|l| l == "WATCHDOG=1"))
@@ -123,6 +127,7 @@ fn pings(msgs: &[(Instant, String)]) -> usize {
 
 #[test]
 fn ready_watchdog_while_healthy_silence_while_stuck_and_stopping() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let inst = Instance::new("notify", "");
     let mut mgr = Manager::bind("notify");
     // A 2 s watchdog: the supervisor pings every 500 ms while healthy.
@@ -218,6 +223,7 @@ fn ready_watchdog_while_healthy_silence_while_stuck_and_stopping() {
 
 #[test]
 fn stages_never_inherit_the_service_variables() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     // The supervisor is the only process that notifies: stages must not
     // inherit NOTIFY_SOCKET (systemd would reject or misattribute them).
     let inst = Instance::new("nonotify", "");
@@ -250,6 +256,146 @@ fn stages_never_inherit_the_service_variables() {
         );
     }
     assert!(vars.iter().any(|e| e == "HDE_RESTARTS=0"), "{vars:?}");
+    signal(sup, Signal::SIGTERM);
+    assert!(wait_with_timeout(&mut run, Duration::from_secs(30)).success());
+    inst.assert_clean();
+}
+
+/// `hde status --json` of the instance: exit code and the JSON object.
+fn status_json(inst: &Instance) -> (i32, serde_json::Value, String) {
+    let out = inst
+        .hde(&["status", "--json"])
+        .output()
+        .expect("run hde status");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let v = serde_json::from_str(stdout.trim())
+        .unwrap_or_else(|e| panic!("hde status printed no JSON ({e}): {stdout:?}"));
+    (
+        out.status.code().unwrap_or(-1),
+        v,
+        String::from_utf8_lossy(&out.stderr).into_owned(),
+    )
+}
+
+/// Polls `hde status --json` until it exits 0 and `accept` holds.
+fn wait_healthy(
+    inst: &Instance,
+    timeout: Duration,
+    accept: impl Fn(&serde_json::Value) -> bool,
+) -> serde_json::Value {
+    let t0 = Instant::now();
+    loop {
+        let (code, v, err) = status_json(inst);
+        if code == 0 && accept(&v) {
+            return v;
+        }
+        assert!(
+            t0.elapsed() < timeout,
+            "not healthy within {timeout:?}: exit {code}, {err}\n{v}"
+        );
+        std::thread::sleep(Duration::from_millis(300));
+    }
+}
+
+#[test]
+fn status_json_and_top_report_every_stage_of_a_running_pipeline() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let fps = 20.0;
+    let inst = Instance::new("status", &format!("[source]\nfps = {fps}\n"));
+    let mut run = inst.spawn_run(&[]);
+    let sup = run.id() as i32;
+    let v = wait_healthy(&inst, Duration::from_secs(60), |_| true);
+    assert_eq!(v["prefix"], inst.prefix.as_str());
+    assert_eq!(v["running"], true);
+    assert_eq!(v["healthy"], true, "{v}");
+    assert_eq!(v["problems"].as_array().map(Vec::len), Some(0), "{v}");
+    assert_eq!(v["supervisor_pid"], sup, "{v}");
+    // Frame rate near the configured one (generous: a loaded 2-core machine).
+    let rate = v["fps"].as_f64().expect("fps");
+    assert!(
+        (0.5 * fps..=1.5 * fps).contains(&rate),
+        "fps {rate} vs {fps}: {v}"
+    );
+    let age = v["pose_age_ms"].as_f64().expect("pose age");
+    assert!((0.0..1000.0).contains(&age), "pose age {age} ms: {v}");
+    let stages = v["stages"].as_array().expect("stages");
+    let names: Vec<&str> = stages.iter().filter_map(|s| s["name"].as_str()).collect();
+    assert_eq!(names, ["capture", "crop", "infer", "raycast"], "{v}");
+    for s in stages {
+        let name = s["name"].as_str().unwrap();
+        assert_eq!(s["state"], "running", "{s}");
+        assert_eq!(
+            s["pid"].as_i64(),
+            stage_child(sup, name).map(i64::from),
+            "{name}: pid is not the supervisor's child: {s}"
+        );
+        let f = s["fps"].as_f64().unwrap_or(0.0);
+        assert!((0.5 * fps..=1.5 * fps).contains(&f), "{name}: fps {f}: {s}");
+        assert!(s["published"].as_u64().unwrap() > 0, "{s}");
+        assert!(s["rss_bytes"].as_u64().unwrap() > 1 << 20, "{s}");
+        let cpu = s["cpu_percent"].as_f64().expect("cpu_percent");
+        assert!((0.0..=200.0).contains(&cpu), "{name}: cpu {cpu}: {s}");
+        assert_eq!(s["restarts"], 0, "{s}");
+        assert_eq!(s["errors"], 0, "{s}");
+        let p50 = s["latency_us"]["p50"].as_f64().unwrap();
+        let p99 = s["latency_us"]["p99"].as_f64().unwrap();
+        assert!(p50 <= p99, "{s}");
+        if name != "capture" {
+            assert!(p50 > 0.0, "{s}");
+        }
+    }
+
+    // `hde top` draws the same view; two refreshes, then it quits.
+    let out = inst.hde(&["top", "-n", "2"]).output().expect("run hde top");
+    assert!(out.status.success(), "{out:?}");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(text.matches("STAGE").count(), 2, "{text}");
+    for name in ["capture", "crop", "infer", "raycast"] {
+        assert!(text.contains(name), "{name} missing:\n{text}");
+    }
+
+    // A killed stage is restarted and counted.
+    let crop = stage_child(sup, "crop").expect("crop");
+    signal(crop, Signal::SIGKILL);
+    let v = wait_healthy(&inst, Duration::from_secs(60), |v| {
+        v["stages"][1]["restarts"] == 1
+    });
+    assert_ne!(v["stages"][1]["pid"].as_i64(), Some(i64::from(crop)), "{v}");
+
+    signal(sup, Signal::SIGTERM);
+    assert!(wait_with_timeout(&mut run, Duration::from_secs(30)).success());
+    // Gone: a clear message and a non-zero exit, nothing created.
+    let (code, v, err) = status_json(&inst);
+    assert_eq!(code, 2, "{v}");
+    assert_eq!(v["running"], false);
+    assert!(err.contains("no hde pipeline is running"), "{err}");
+    inst.assert_clean();
+}
+
+#[test]
+fn status_of_a_pipeline_with_a_stuck_stage_is_unhealthy() {
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let inst = Instance::new("stuck", "");
+    let mut run = inst.spawn_run(&[]);
+    let sup = run.id() as i32;
+    wait_healthy(&inst, Duration::from_secs(60), |_| true);
+    let raycast = stage_child(sup, "raycast").expect("raycast");
+    signal(raycast, Signal::SIGSTOP);
+    let t0 = Instant::now();
+    let (code, v) = loop {
+        let (code, v, _) = status_json(&inst);
+        if code != 0 || t0.elapsed() > Duration::from_secs(30) {
+            break (code, v);
+        }
+    };
+    signal(raycast, Signal::SIGCONT);
+    assert_eq!(code, 1, "a stopped raycast still looks healthy: {v}");
+    assert_eq!(v["healthy"], false);
+    let problems = v["problems"].to_string();
+    assert!(
+        problems.contains("raycast") || problems.contains("pose"),
+        "{problems}"
+    );
     signal(sup, Signal::SIGTERM);
     assert!(wait_with_timeout(&mut run, Duration::from_secs(30)).success());
     inst.assert_clean();

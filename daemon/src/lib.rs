@@ -33,5 +33,6 @@ pub mod notify;
 pub mod paths;
 pub mod source;
 pub mod stages;
+pub mod status;
 pub mod summary;
 pub mod supervisor;

@@ -2,6 +2,7 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
@@ -27,6 +28,14 @@ enum Command {
     Run(RunArgs),
     /// Run one stage process (for systemd units or debugging).
     Stage(StageArgs),
+    /// Health and statistics of a running pipeline, once. Exit status: 0
+    /// healthy, 1 running but unhealthy (the problems are listed), 2 not
+    /// running.
+    Status(StatusArgs),
+    /// Live view of a running pipeline, redrawn every second: per stage
+    /// fps, latency, drops, restarts, CPU and memory, and the pose age.
+    /// Ctrl-C quits.
+    Top(TopArgs),
     /// Configuration tools.
     Config {
         #[command(subcommand)]
@@ -46,13 +55,19 @@ enum ConfigCommand {
 }
 
 #[derive(Args, Clone)]
-struct Common {
+struct InstanceArgs {
     /// TOML config file (defaults are used for missing keys).
     #[arg(long, short, env = "HDE_CONFIG")]
     config: Option<PathBuf>,
     /// Instance prefix of every service name (several cameras side by side).
     #[arg(long)]
     prefix: Option<String>,
+}
+
+#[derive(Args, Clone)]
+struct Common {
+    #[command(flatten)]
+    instance: InstanceArgs,
     /// The ONNX heading model (overrides HDE_MODEL and model.path).
     #[arg(long)]
     model: Option<PathBuf>,
@@ -86,6 +101,35 @@ struct RunArgs {
 }
 
 #[derive(Args)]
+struct StatusArgs {
+    #[command(flatten)]
+    instance: InstanceArgs,
+    /// Print one JSON object (stages with pid, state, fps, latency,
+    /// counters, CPU and memory; pose age; problems) instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// A newest pose older than this makes the pipeline unhealthy.
+    #[arg(long, default_value_t = 1000, value_name = "MS")]
+    max_pose_age_ms: u64,
+    /// How long to wait for two reports of every stage (they report once
+    /// a second).
+    #[arg(long, default_value_t = 3000, value_name = "MS")]
+    wait_ms: u64,
+}
+
+#[derive(Args)]
+struct TopArgs {
+    #[command(flatten)]
+    instance: InstanceArgs,
+    /// Quit after this many refreshes (default: until Ctrl-C).
+    #[arg(long, short = 'n')]
+    count: Option<u64>,
+    /// A newest pose older than this is shown as a problem.
+    #[arg(long, default_value_t = 1000, value_name = "MS")]
+    max_pose_age_ms: u64,
+}
+
+#[derive(Args)]
 struct StageArgs {
     /// capture, crop, infer or raycast.
     name: String,
@@ -93,7 +137,7 @@ struct StageArgs {
     common: Common,
 }
 
-fn load_config(common: &Common) -> Result<Config> {
+fn load_config(common: &InstanceArgs) -> Result<Config> {
     let mut cfg = if let Some(path) = &common.config {
         Config::load(path)?
     } else if let Ok(text) = std::env::var(CONFIG_ENV) {
@@ -121,7 +165,7 @@ fn init_logging() {
 }
 
 fn run(args: RunArgs) -> Result<()> {
-    let mut cfg = load_config(&args.common)?;
+    let mut cfg = load_config(&args.common.instance)?;
     if let Some(s) = args.source {
         cfg.source.uri = s;
     }
@@ -162,7 +206,7 @@ fn run(args: RunArgs) -> Result<()> {
 
 fn stage(args: StageArgs) -> Result<()> {
     stages::block_termination();
-    let cfg = load_config(&args.common)?;
+    let cfg = load_config(&args.common.instance)?;
     let Some(stage) = Stage::from_name(&args.name) else {
         bail!(
             "unknown stage {:?}: use capture, crop, infer or raycast",
@@ -189,12 +233,78 @@ fn stage(args: StageArgs) -> Result<()> {
     Ok(())
 }
 
+fn status(args: StatusArgs) -> Result<ExitCode> {
+    use hde_daemon::status::{self, Monitor};
+    let cfg = load_config(&args.instance)?;
+    let max_age = Duration::from_millis(args.max_pose_age_ms);
+    let (view, code) = match Monitor::open(&cfg, max_age) {
+        Ok(mut m) => {
+            if !m.collect(Duration::from_millis(args.wait_ms), true)? {
+                return Ok(ExitCode::from(130));
+            }
+            m.sample_cpu();
+            let v = m.view();
+            let code = if v.healthy { 0 } else { 1 };
+            (v, code)
+        }
+        Err(e @ status::StatusError::NotRunning { .. }) => {
+            (status::not_running(&cfg.instance.prefix, &e), 2)
+        }
+        Err(e) => return Err(e.into()),
+    };
+    if args.json {
+        println!("{}", serde_json::to_string(&view)?);
+        if !view.healthy {
+            eprintln!("hde: {}", view.problems.join("; "));
+        }
+    } else if view.running {
+        print!("{}", status::render(&view));
+    } else {
+        eprintln!("hde: {}", view.problems.join("; "));
+    }
+    Ok(ExitCode::from(code))
+}
+
+fn top(args: TopArgs) -> Result<()> {
+    use hde_daemon::status::{self, Monitor};
+    use std::io::{IsTerminal, Write};
+    let cfg = load_config(&args.instance)?;
+    let mut m = Monitor::open(&cfg, Duration::from_millis(args.max_pose_age_ms))?;
+    let tty = std::io::stdout().is_terminal();
+    let mut out = std::io::stdout().lock();
+    let mut shown = 0u64;
+    // The first frame as soon as every stage reported once.
+    let mut keep_going = m.collect(Duration::from_millis(2500), true)?;
+    while keep_going {
+        m.sample_cpu();
+        let frame = status::render(&m.view());
+        if tty {
+            // Home, clear, draw: a plain redraw, no terminal library.
+            write!(out, "\x1b[H\x1b[2J{frame}")?;
+        } else {
+            writeln!(out, "{frame}")?;
+        }
+        out.flush()?;
+        shown += 1;
+        if args.count.is_some_and(|n| shown >= n) {
+            break;
+        }
+        keep_going = m.collect(Duration::from_secs(1), false)?;
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     init_logging();
     let result = match cli.command {
         Command::Run(a) => run(a),
         Command::Stage(a) => stage(a),
+        Command::Status(a) => match status(a) {
+            Ok(code) => return code,
+            Err(e) => Err(e),
+        },
+        Command::Top(a) => top(a),
         Command::Config { command } => match command {
             ConfigCommand::Check { file } => Config::load(&file)
                 .map(|_| println!("ok"))
