@@ -8,7 +8,7 @@ ORT_DIR    := .deps/onnxruntime
 ORT_LIB    := $(ORT_DIR)/libonnxruntime.so.1.31.1
 HDE        := target/release/hde
 
-.PHONY: all setup build run test lint unit integration clean distclean
+.PHONY: all setup build run test lint unit integration bench bench-quick clean distclean
 
 all: build
 
@@ -33,6 +33,25 @@ run: build
 ## test: formatting, lints and the whole test suite
 test: build lint
 	$(CARGO) test --release --workspace
+	$(CARGO) bench --workspace --no-run
+
+## bench: criterion kernels, then transport, inference and end-to-end runs;
+## regenerates benches/REPORT.md and its plots (about 12 minutes, 2 cores)
+BENCH_OUT   := benches/results
+BENCH_MODELS := $(BENCH_OUT)/models/heading-a050-untrained.onnx $(BENCH_OUT)/models/heading-a100-untrained.onnx
+CRITERION   := CRITERION_HOME=$(CURDIR)/$(BENCH_OUT)/criterion
+
+$(BENCH_OUT)/models/heading-a%-untrained.onnx: | build
+	@mkdir -p $(@D)
+	target/release/hde-train export --untrained --alpha $$(echo $* | sed 's/^\(.\)/\1./') --out $@
+
+bench: build $(BENCH_MODELS)
+	$(CRITERION) $(CARGO) bench -p hde-benches --bench kernels -- --noplot --warm-up-time 1 --measurement-time 4
+	$(CRITERION) target/release/hde-bench $(addprefix --extra-model ,$(BENCH_MODELS))
+
+bench-quick: build $(BENCH_MODELS)
+	$(CRITERION) $(CARGO) bench -p hde-benches --bench kernels -- --noplot --warm-up-time 0.5 --measurement-time 1
+	$(CRITERION) target/release/hde-bench --out $(BENCH_OUT)/quick --seconds 10 --search 120 --search-seconds 4 --hops 300 --paced-hops 20 $(addprefix --extra-model ,$(BENCH_MODELS))
 
 lint:
 	$(CARGO) fmt --all -- --check

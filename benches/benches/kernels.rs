@@ -1,10 +1,12 @@
 //! Per-frame kernels of the hot path: the crop kernel on 720p and 1080p
-//! frames for three box sizes, and one foot-point ray-cast with the heading
+//! frames for three box sizes against the `image`-crate baseline
+//! (`hde_benches::baseline`), and one foot-point ray-cast with the heading
 //! conversion. `cargo bench -p hde-benches --bench kernels`.
 
 use std::mem::MaybeUninit;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
+use hde_benches::baseline::image_crate_crop;
 use hde_daemon::crop::{crop_into, BoxLimits, FrameView};
 use hde_daemon::geometry::{theta_world, CameraModel};
 use hde_scene::look_at;
@@ -23,7 +25,9 @@ fn crop(c: &mut Criterion) {
             height: h,
             stride: w as usize * 3,
         };
+        let image = image::RgbImage::from_raw(w, h, frame.clone()).expect("w × h × 3 bytes");
         let mut out = vec![MaybeUninit::<f32>::uninit(); CROP_TENSOR_LEN];
+        let mut base = vec![0f32; CROP_TENSOR_LEN];
         for (label, side) in [
             ("small", 40.0f32),
             ("medium", 200.0),
@@ -37,8 +41,11 @@ fn crop(c: &mut Criterion) {
                 x1: cx + side * 0.25,
                 y1: cy + side / 2.0,
             };
-            g.bench_function(BenchmarkId::new(format!("{h}p"), label), |bench| {
+            g.bench_function(BenchmarkId::new(format!("{h}p/hde"), label), |bench| {
                 bench.iter(|| crop_into(&view, &b, &BoxLimits::default(), &mut out).unwrap())
+            });
+            g.bench_function(BenchmarkId::new(format!("{h}p/image"), label), |bench| {
+                bench.iter(|| image_crate_crop(&image, &b, &mut base).unwrap())
             });
         }
     }

@@ -1,3 +1,22 @@
-//! Benchmarks of hde: criterion kernels in `benches/`, reports in
-//! `REPORT.md`. This library holds nothing of its own yet; it exists so the
-//! benchmarks are a workspace member that builds (and cannot rot) in CI.
+//! Benchmarks of hde: what the process split over iceoryx2 costs, measured
+//! against baselines in the same run.
+//!
+//! * [`transport`]: one frame hop through iceoryx2 vs a Unix socket vs
+//!   `memcpy`;
+//! * [`inference`]: the heading models through ONNX Runtime, batch 1;
+//! * [`e2e`]: capture → pose through the real multi-process pipeline vs the
+//!   same stages as function calls in one process, with a per-stage
+//!   breakdown and each process's CPU and memory;
+//! * [`baseline`]: the `image`-crate crop the criterion kernel bench
+//!   (`benches/kernels.rs`) compares the hand-written kernel with;
+//! * [`report`]: `REPORT.md` and its plots from the results.
+//!
+//! `make bench` runs the criterion kernels and then `hde-bench all`, which
+//! writes `benches/results/*.json` and regenerates `benches/REPORT.md`.
+
+pub mod baseline;
+pub mod e2e;
+pub mod inference;
+pub mod measure;
+pub mod report;
+pub mod transport;

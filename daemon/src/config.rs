@@ -16,19 +16,28 @@ pub enum ConfigError {
         /// Why.
         source: std::io::Error,
     },
-    /// The TOML is malformed, has an unknown key or a value of the wrong type.
-    #[error("{origin}: {message}")]
+    /// The TOML is malformed, has an unknown key or a value of the wrong
+    /// type: one line, `FILE:LINE:COLUMN: message naming the dotted key`.
+    #[error("{origin}{}: {message}", at(*line, *column))]
     Parse {
         /// File name or "inline config".
         origin: String,
-        /// toml's message, which names the key and line.
+        /// 1-based line of the offending text, if known.
+        line: Option<usize>,
+        /// 1-based column of the offending text, if known.
+        column: Option<usize>,
+        /// What is wrong, naming the dotted key (`source.fps`).
         message: String,
     },
     /// A value is out of range.
-    #[error("{origin}: `{key}` = {value} is invalid: expected {expected}")]
+    #[error("{origin}{}: `{key}` = {value} is invalid: expected {expected}", at(*line, *column))]
     Invalid {
         /// File name or "inline config".
         origin: String,
+        /// 1-based line of the key in the file, if it is in one.
+        line: Option<usize>,
+        /// 1-based column of the key.
+        column: Option<usize>,
         /// Dotted key, e.g. `source.fps`.
         key: &'static str,
         /// The value given.
@@ -123,6 +132,10 @@ pub struct Synthetic {
     pub hfov_deg: f64,
     /// Pixel noise standard deviation (0–255).
     pub noise: f64,
+    /// Render this many frames once at start-up and replay them in a loop
+    /// (0: render every frame live). For benchmarks, so the source is not
+    /// the bottleneck; costs `width × height × 3` bytes per frame.
+    pub prerender: u32,
 }
 
 impl Default for Synthetic {
@@ -137,6 +150,7 @@ impl Default for Synthetic {
             elevation_deg: [d.elevation_deg.0, d.elevation_deg.1],
             hfov_deg: d.hfov_deg,
             noise: d.noise,
+            prerender: 0,
         }
     }
 }
@@ -250,11 +264,32 @@ impl Config {
 
     /// Parses and validates TOML text; `origin` names it in errors.
     pub fn parse(text: &str, origin: &str) -> Result<Config, ConfigError> {
-        let cfg: Config = toml::from_str(text).map_err(|e| ConfigError::Parse {
-            origin: origin.to_owned(),
-            message: e.to_string().trim_end().to_owned(),
+        let de = toml::Deserializer::parse(text).map_err(|e| parse_error(text, origin, "", &e))?;
+        let cfg: Config = serde_path_to_error::deserialize(de).map_err(|e| {
+            let path = e.path().to_string();
+            let path = if path == "." { String::new() } else { path };
+            parse_error(text, origin, &path, e.inner())
         })?;
-        cfg.validate(origin)?;
+        cfg.validate(origin).map_err(|e| match e {
+            ConfigError::Invalid {
+                origin,
+                key,
+                value,
+                expected,
+                ..
+            } => {
+                let (line, column) = locate(text, key).unzip();
+                ConfigError::Invalid {
+                    origin,
+                    line,
+                    column,
+                    key,
+                    value,
+                    expected,
+                }
+            }
+            e => e,
+        })?;
         Ok(cfg)
     }
 
@@ -268,6 +303,8 @@ impl Config {
     pub fn validate(&self, origin: &str) -> Result<(), ConfigError> {
         let bad = |key: &'static str, value: String, expected: &str| ConfigError::Invalid {
             origin: origin.to_owned(),
+            line: None,
+            column: None,
             key,
             value,
             expected: expected.to_owned(),
@@ -350,6 +387,13 @@ impl Config {
         }
         if !(y.noise >= 0.0 && y.noise <= 64.0) {
             return Err(bad("synthetic.noise", y.noise.to_string(), "0 ..= 64"));
+        }
+        if y.prerender > 3600 {
+            return Err(bad(
+                "synthetic.prerender",
+                y.prerender.to_string(),
+                "0 (render live) ..= 3600 frames",
+            ));
         }
         if !(1..=64).contains(&self.model.threads) {
             return Err(bad(
@@ -452,6 +496,109 @@ impl Config {
             hfov_deg: y.hfov_deg,
             noise: y.noise,
         }
+    }
+}
+
+/// `:LINE:COLUMN` or nothing.
+fn at(line: Option<usize>, column: Option<usize>) -> String {
+    match (line, column) {
+        (Some(l), Some(c)) => format!(":{l}:{c}"),
+        (Some(l), None) => format!(":{l}"),
+        _ => String::new(),
+    }
+}
+
+/// 1-based line and column of byte `offset` of `text`.
+fn line_col(text: &str, offset: usize) -> (usize, usize) {
+    let before = text.get(..offset.min(text.len())).unwrap_or(text);
+    let line = before.matches('\n').count() + 1;
+    let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+    (line, column)
+}
+
+/// Where the dotted `key` (`raycast.min_confidence`) is written in `text`.
+fn locate(text: &str, key: &str) -> Option<(usize, usize)> {
+    let doc = toml::de::DeTable::parse(text).ok()?;
+    let mut table = doc.get_ref();
+    let mut parts = key.split('.').peekable();
+    while let Some(part) = parts.next() {
+        let (k, v) = table.iter().find(|(k, _)| k.get_ref().as_ref() == part)?;
+        if parts.peek().is_none() {
+            return Some(line_col(text, k.span().start));
+        }
+        match v.get_ref() {
+            toml::de::DeValue::Table(t) => table = t,
+            _ => return None,
+        }
+    }
+    None
+}
+
+/// One-line error naming the dotted key `path` (serde's path of the value
+/// being read) and where in `text` it is.
+fn parse_error(text: &str, origin: &str, path: &str, e: &toml::de::Error) -> ConfigError {
+    let (line, column) = e.span().map(|s| line_col(text, s.start)).unzip();
+    let raw = e.message().trim();
+    let message = if let Some(rest) = raw.strip_prefix("unknown field `") {
+        // "unknown field `fsp`, expected one of `uri`, …"; serde's path
+        // already ends with the unknown key.
+        let (name, tail) = rest.split_once('`').unwrap_or((rest, ""));
+        let table = match path.rsplit_once('.') {
+            Some((parent, last)) if last == name => parent,
+            _ if path == name => "",
+            _ => path,
+        };
+        let key = if table.is_empty() {
+            name.to_owned()
+        } else {
+            format!("{table}.{name}")
+        };
+        let known = tail.trim_start_matches(',').trim();
+        let known = known
+            .strip_prefix("expected one of ")
+            .or_else(|| known.strip_prefix("expected "))
+            .unwrap_or(known);
+        let place = if table.is_empty() {
+            "top-level tables".to_owned()
+        } else {
+            format!("keys of [{table}]")
+        };
+        format!("unknown key `{key}`; the {place} are {known}")
+    } else if let Some((what, rest)) = raw
+        .strip_prefix("invalid type: ")
+        .map(|r| ("the wrong type", r))
+        .or_else(|| {
+            raw.strip_prefix("invalid value: ")
+                .map(|r| ("an invalid value", r))
+        })
+    {
+        // "invalid type: string \"fast\", expected f64"
+        let (found, expected) = rest.rsplit_once(", expected ").unwrap_or((rest, "?"));
+        format!(
+            "`{path}` has {what}: found {found}, expected {}",
+            expected_words(expected)
+        )
+    } else if path.is_empty() {
+        raw.to_owned()
+    } else {
+        format!("`{path}`: {raw}")
+    };
+    ConfigError::Parse {
+        origin: origin.to_owned(),
+        line,
+        column,
+        message,
+    }
+}
+
+/// serde's name of an expected type in words.
+fn expected_words(expected: &str) -> String {
+    match expected {
+        "f32" | "f64" => "a number".to_owned(),
+        "u8" | "u16" | "u32" | "u64" | "usize" => "a whole number >= 0".to_owned(),
+        "i8" | "i16" | "i32" | "i64" | "isize" => "a whole number".to_owned(),
+        e if e.starts_with("struct ") => "a table".to_owned(),
+        e => e.to_owned(),
     }
 }
 

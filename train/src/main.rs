@@ -34,8 +34,15 @@ enum Command {
     /// Export a checkpoint to ONNX.
     Export {
         /// Checkpoint folder (from `train --out`).
-        #[arg(long)]
-        checkpoint: PathBuf,
+        #[arg(long, required_unless_present = "untrained")]
+        checkpoint: Option<PathBuf>,
+        /// Export a freshly initialised network of width --alpha instead
+        /// (same graph and cost as a trained one: for benchmarks).
+        #[arg(long, conflicts_with = "checkpoint")]
+        untrained: bool,
+        /// Width multiplier of --untrained.
+        #[arg(long, default_value_t = 0.25, requires = "untrained")]
+        alpha: f64,
         /// Output `.onnx`.
         #[arg(long)]
         out: PathBuf,
@@ -382,7 +389,27 @@ fn main() -> Result<()> {
         Command::GenSynthetic(a) => gen(a),
         Command::Train(a) => train(a),
         Command::Eval(a) => eval(a),
-        Command::Export { checkpoint, out } => {
+        Command::Export {
+            checkpoint: None,
+            alpha,
+            out,
+            ..
+        } => {
+            let device = burn::tensor::Device::default();
+            device.seed(1);
+            let model = hde_train::net::HeadingNet::new(alpha, &device);
+            hde_train::export::export(&model, &out)?;
+            eprintln!(
+                "exported an untrained alpha {alpha} network to {}",
+                out.display()
+            );
+            Ok(())
+        }
+        Command::Export {
+            checkpoint: Some(checkpoint),
+            out,
+            ..
+        } => {
             let (m, _, s) = hde_train::train::checkpoint_paths(&checkpoint);
             if !s.is_file() {
                 bail!(

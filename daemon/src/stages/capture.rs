@@ -47,6 +47,19 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
     let truth = ipc::output::<GroundTruth, ()>(&ctx.node, &n.ground_truth(), &open::GROUND_TRUTH)?;
     let mut stats = StatsReporter::new(&ctx.node, n, Stage::Capture)?;
 
+    // Replay set: rendered before Running, so start-up takes longer but
+    // every frame then costs one copy.
+    let replay: Vec<(FrameState, Vec<u8>)> = (0..u64::from(cfg.synthetic.prerender))
+        .map(|i| {
+            let state = scene.state_at(i);
+            let mut px = vec![0u8; w * h * 3];
+            scene.render(&state, &mut px, w * 3).map(|()| (state, px))
+        })
+        .collect::<Result<_, _>>()?;
+    if !replay.is_empty() {
+        info!(frames = replay.len(), "replaying pre-rendered frames");
+    }
+
     let ws = waitset()?;
     let tick = ws.attach_interval(STATS_PERIOD).map_err(ws_err)?;
     super::accept_termination(&ws);
@@ -81,13 +94,20 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
             continue;
         }
         let _span = debug_span!("capture", seq = index).entered();
-        let state = scene.state_at(index);
         let sample = frames
             .publisher
             .loan_slice_uninit(w * h * 3)
             .map_err(|e| publish_err(&n.frames(), e))?;
-        let mut sample = sample.write_from_fn(|_| 0u8);
-        scene.render(&state, sample.payload_mut(), w * 3)?;
+        let live;
+        let (state, mut sample) = if replay.is_empty() {
+            live = scene.state_at(index);
+            let mut sample = sample.write_from_fn(|_| 0u8);
+            scene.render(&live, sample.payload_mut(), w * 3)?;
+            (&live, sample)
+        } else {
+            let (state, px) = &replay[(index % replay.len() as u64) as usize];
+            (state, sample.write_from_slice(px))
+        };
         // A rendered frame is "received" when it is complete; a late frame
         // is rendered late rather than skipped, so seq has no gaps.
         let capture_ns = monotonic_ns();
@@ -97,7 +117,7 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
             source_id: cfg.source.source_id,
             ..Default::default()
         };
-        publish_pose(&poses, &state, meta, &n.camera_pose())?;
+        publish_pose(&poses, state, meta, &n.camera_pose())?;
         meta.stamp(Stage::Capture);
         *sample.user_header_mut() = FrameHeader {
             meta,
@@ -166,14 +186,10 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
     }
 }
 
-fn publish_pose(
-    out: &ipc::Output<CameraPose, ()>,
-    state: &FrameState,
-    meta: FrameMeta,
-    service: &str,
-) -> Result<(), StageError> {
+/// The camera pose of a synthetic frame as published on `camera_pose`.
+pub fn camera_pose(state: &FrameState, meta: FrameMeta) -> CameraPose {
     let c = &state.camera;
-    let pose = CameraPose {
+    CameraPose {
         meta,
         intrinsics: Intrinsics {
             fx: c.fx,
@@ -186,9 +202,17 @@ fn publish_pose(
         },
         rotation: c.rotation_row_major(),
         translation: [c.translation.x, c.translation.y, c.translation.z],
-    };
+    }
+}
+
+fn publish_pose(
+    out: &ipc::Output<CameraPose, ()>,
+    state: &FrameState,
+    meta: FrameMeta,
+    service: &str,
+) -> Result<(), StageError> {
     out.publisher
-        .send_copy(pose)
+        .send_copy(camera_pose(state, meta))
         .map_err(|e| publish_err(service, e))?;
     out.notify();
     Ok(())

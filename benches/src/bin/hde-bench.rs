@@ -1,0 +1,257 @@
+//! `hde-bench`: runs the transport, inference and end-to-end benchmarks and
+//! writes `benches/REPORT.md` with its plots. `make bench` runs the
+//! criterion kernels first and then `hde-bench all`.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use anyhow::{bail, Context, Result};
+use clap::Parser;
+use hde_benches::e2e::{self, E2eOptions};
+use hde_benches::report::{self, Results};
+use hde_benches::transport::{self, Transport};
+use hde_benches::{inference, measure};
+
+/// Latency benchmarks of hde against baselines measured in the same run.
+#[derive(Parser)]
+#[command(name = "hde-bench", version, about)]
+struct Cli {
+    /// Folder for REPORT.md, the plots and results/results.json.
+    #[arg(long, default_value = "benches")]
+    out: PathBuf,
+    /// Criterion's output folder (for the kernel medians).
+    #[arg(long, env = "CRITERION_HOME", default_value = "target/criterion")]
+    criterion: PathBuf,
+    /// The `hde` binary (default: beside this one).
+    #[arg(long)]
+    hde: Option<PathBuf>,
+    /// libonnxruntime.so (default: the daemon's search order).
+    #[arg(long)]
+    ort_lib: Option<PathBuf>,
+    /// The default heading model (default: the daemon's search order).
+    #[arg(long)]
+    model: Option<PathBuf>,
+    /// More models for the inference table (e.g. other width multipliers).
+    #[arg(long = "extra-model")]
+    extra_models: Vec<PathBuf>,
+    /// Length of the fixed-rate end-to-end runs, seconds.
+    #[arg(long, default_value_t = 120.0)]
+    seconds: f64,
+    /// Length of each rate-search run, seconds.
+    #[arg(long, default_value_t = 8.0)]
+    search_seconds: f64,
+    /// Rates tried by the search, fps.
+    #[arg(long, value_delimiter = ',', default_value = "120,200,300,400,500")]
+    search: Vec<f64>,
+    /// Hops per transport measurement at full rate.
+    #[arg(long, default_value_t = 2000)]
+    hops: usize,
+    /// Hops per transport measurement at 30 Hz.
+    #[arg(long, default_value_t = 150)]
+    paced_hops: usize,
+    /// Replay-set size of the synthetic source.
+    #[arg(long, default_value_t = 60)]
+    prerender: u32,
+    /// Write the report even if a step failed (the failure is reported).
+    #[arg(long)]
+    keep_going: bool,
+}
+
+fn sibling(name: &str) -> Result<PathBuf> {
+    let exe = std::env::current_exe().context("locating hde-bench")?;
+    let p = exe
+        .parent()
+        .map(|d| d.join(name))
+        .context("hde-bench has no parent folder")?;
+    if !p.is_file() {
+        bail!(
+            "{} not found: build it first (`make build`) or pass --hde",
+            p.display()
+        );
+    }
+    Ok(p)
+}
+
+fn main() -> Result<()> {
+    let cli = Cli::parse();
+    let hde = match &cli.hde {
+        Some(p) => p.clone(),
+        None => sibling("hde")?,
+    };
+    let ort = hde_daemon::paths::ort_library(cli.ort_lib.as_deref(), "")
+        .context("ONNX Runtime library (run `make setup`)")?;
+    let model =
+        hde_daemon::paths::model(cli.model.as_deref(), "").context("default heading model")?;
+    let machine = measure::machine();
+    eprintln!(
+        "machine: {} × {}, load {:.2}",
+        machine.cores, machine.cpu, machine.load_1m
+    );
+    let tag = format!("hdebench{}", std::process::id());
+
+    // 1. Transport.
+    let mut transport = Vec::new();
+    for (label, size) in [("720p", (1280, 720)), ("1080p", (1920, 1080))] {
+        for (period, hops) in [
+            (None, cli.hops),
+            (Some(Duration::from_micros(33_333)), cli.paced_hops),
+        ] {
+            for t in [Transport::Iceoryx2, Transport::Socket, Transport::Memcpy] {
+                let r = transport::measure(
+                    t,
+                    label,
+                    size,
+                    hops,
+                    hops / 10 + 5,
+                    period,
+                    &format!("{tag}t{}", transport.len()),
+                )
+                .with_context(|| format!("transport {t:?} {label}"))?;
+                eprintln!(
+                    "transport {label} {:>5} {t:?}: p50 {:.1} µs p99 {:.1} µs",
+                    if period.is_some() { "30 Hz" } else { "full" },
+                    r.latency_us.p50,
+                    r.latency_us.p99
+                );
+                transport.push(r);
+            }
+        }
+    }
+
+    // 2. Inference.
+    let mut infer = Vec::new();
+    for m in std::iter::once(&model).chain(&cli.extra_models) {
+        for threads in [1, 2] {
+            let r = inference::measure(&ort, m, threads, 300, 30)
+                .with_context(|| format!("inference {}", m.display()))?;
+            eprintln!(
+                "inference {} x{threads}: p50 {:.0} µs",
+                r.model, r.latency_us.p50
+            );
+            infer.push(r);
+        }
+    }
+
+    // 3. End to end at fixed rates, each with its monolithic baseline.
+    let opts = |fps: f64, seconds: f64, k: usize| E2eOptions {
+        hde: hde.clone(),
+        fps,
+        seconds,
+        warmup_s: (seconds * 0.1).clamp(1.0, 5.0),
+        prerender: cli.prerender,
+        prefix: format!("{tag}e{k}"),
+        model: Some(model.clone()),
+        ort: Some(ort.clone()),
+    };
+    let mut pipeline = Vec::new();
+    let mut mono = Vec::new();
+    let mut failures = Vec::new();
+    for (k, fps) in [30.0, 60.0].into_iter().enumerate() {
+        let o = opts(fps, cli.seconds, k);
+        match e2e::pipeline(&o) {
+            Ok(p) => {
+                eprintln!(
+                    "pipeline {fps} fps: {} frames, {} missing, p50 {:.0} µs p99 {:.0} µs",
+                    p.frames, p.missing, p.latency_us.p50, p.latency_us.p99
+                );
+                pipeline.push(p);
+            }
+            Err(e) if cli.keep_going => failures.push(format!("pipeline {fps} fps: {e}")),
+            Err(e) => return Err(e).context(format!("pipeline at {fps} fps")),
+        }
+        let m = e2e::monolithic(&o, &ort, &model)
+            .with_context(|| format!("monolithic at {fps} fps"))?;
+        eprintln!(
+            "monolithic {fps} fps: p50 {:.0} µs p99 {:.0} µs",
+            m.latency_us.p50, m.latency_us.p99
+        );
+        mono.push(m);
+    }
+
+    // 4. Highest sustainable rate.
+    let mut search = Vec::new();
+    for (k, &fps) in cli.search.iter().enumerate() {
+        let o = opts(fps, cli.search_seconds, 10 + k);
+        let ok = match e2e::pipeline(&o) {
+            Ok(p) => {
+                let ok = p.missing == 0
+                    && p.dropped == 0
+                    && p.frames > 0
+                    && p.pace < 1.05
+                    && p.latency_us.p99 < 3.0 * 1e6 / fps;
+                eprintln!(
+                    "search {fps} fps: missing {} dropped {} pace {:.3} p99 {:.0} µs → {}",
+                    p.missing,
+                    p.dropped,
+                    p.pace,
+                    p.latency_us.p99,
+                    if ok { "sustained" } else { "not sustained" }
+                );
+                ok
+            }
+            Err(e) => {
+                eprintln!("search {fps} fps: {e}");
+                false
+            }
+        };
+        search.push((fps, ok));
+        if !ok {
+            break;
+        }
+    }
+
+    let results = Results {
+        machine,
+        date: utc_date(),
+        transport,
+        inference: infer,
+        pipeline,
+        monolithic: mono,
+        rate_search: search,
+        kernels: report::criterion_medians(&cli.criterion),
+    };
+    write(&cli.out, &results, &failures)?;
+    for h in report::headline(&results) {
+        println!("{h}");
+    }
+    if !failures.is_empty() {
+        bail!("some steps failed: {}", failures.join("; "));
+    }
+    Ok(())
+}
+
+fn utc_date() -> String {
+    std::process::Command::new("date")
+        .args(["-u", "+%Y-%m-%d %H:%M UTC"])
+        .output()
+        .ok()
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .map(|s| s.trim().to_owned())
+        .unwrap_or_default()
+}
+
+fn write(out: &Path, r: &Results, failures: &[String]) -> Result<()> {
+    let res = out.join("results");
+    std::fs::create_dir_all(&res).with_context(|| format!("creating {}", res.display()))?;
+    std::fs::write(
+        res.join("results.json"),
+        serde_json::to_string_pretty(r).context("serialising results")?,
+    )
+    .context("writing results.json")?;
+    report::plot_latency(r, &out.join("latency.png")).context("latency plot")?;
+    report::plot_breakdown(r, &out.join("breakdown.png")).context("breakdown plot")?;
+    let mut md = report::markdown(
+        r,
+        "make bench        # criterion kernels, then hde-bench all (about 12 minutes)\n\
+         make bench-quick  # the same with short runs, to check the harness",
+    );
+    if !failures.is_empty() {
+        md.push_str("\n## Failed steps\n\n");
+        for f in failures {
+            md.push_str(&format!("* {f}\n"));
+        }
+    }
+    std::fs::write(out.join("REPORT.md"), md).context("writing REPORT.md")?;
+    eprintln!("wrote {}", out.join("REPORT.md").display());
+    Ok(())
+}

@@ -1,0 +1,266 @@
+//! Measuring helpers: latency distributions, CPU time, and per-process
+//! resources from `/proc`.
+
+use std::path::Path;
+
+use serde::Serialize;
+
+/// Summary of a sample of durations (or any values), in the caller's unit.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Distribution {
+    /// Values.
+    pub n: usize,
+    /// Smallest.
+    pub min: f64,
+    /// Median.
+    pub p50: f64,
+    /// 90th percentile.
+    pub p90: f64,
+    /// 99th percentile.
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+    /// Mean.
+    pub mean: f64,
+}
+
+impl Distribution {
+    /// The distribution of `v` (nearest-rank percentiles; all zero if empty).
+    pub fn of(v: &[f64]) -> Distribution {
+        if v.is_empty() {
+            return Distribution::default();
+        }
+        let mut s = v.to_vec();
+        s.sort_by(f64::total_cmp);
+        Distribution {
+            n: s.len(),
+            min: s[0],
+            p50: quantile_sorted(&s, 0.5),
+            p90: quantile_sorted(&s, 0.9),
+            p99: quantile_sorted(&s, 0.99),
+            max: s[s.len() - 1],
+            mean: s.iter().sum::<f64>() / s.len() as f64,
+        }
+    }
+}
+
+/// Nearest-rank quantile of sorted, non-empty `s`.
+pub fn quantile_sorted(s: &[f64], q: f64) -> f64 {
+    let rank = ((q * s.len() as f64).ceil() as usize).clamp(1, s.len());
+    s[rank - 1]
+}
+
+/// CPU time (user + system) of this process, ns.
+pub fn process_cpu_ns() -> u64 {
+    let mut ts = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `ts` is a valid, writable timespec.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_PROCESS_CPUTIME_ID, &mut ts) };
+    if rc != 0 {
+        return 0;
+    }
+    ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
+}
+
+/// Clock ticks per second of `/proc/<pid>/stat` times.
+fn ticks_per_second() -> f64 {
+    // SAFETY: sysconf has no preconditions.
+    let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
+    if t > 0 {
+        t as f64
+    } else {
+        100.0
+    }
+}
+
+/// User + system CPU seconds of process `pid` so far.
+pub fn proc_cpu_seconds(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the parenthesised command name (which may hold spaces).
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    // utime and stime are fields 14 and 15 of the full line: 11 and 12 here.
+    let utime: f64 = f.get(11)?.parse().ok()?;
+    let stime: f64 = f.get(12)?.parse().ok()?;
+    Some((utime + stime) / ticks_per_second())
+}
+
+/// Resident memory of a process, bytes (from `/proc/<pid>/status`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
+pub struct Resident {
+    /// VmRSS: everything resident.
+    pub total: u64,
+    /// RssAnon: the process's own heap and stacks.
+    pub anon: u64,
+    /// RssFile: mapped files (binary, libraries, the model).
+    pub file: u64,
+    /// RssShmem: shared memory pages it has touched (iceoryx2 segments).
+    pub shmem: u64,
+}
+
+/// Resident memory of `pid`.
+pub fn resident(pid: u32) -> Option<Resident> {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let kb = |key: &str| -> u64 {
+        s.lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
+            .map_or(0, |k| k * 1024)
+    };
+    Some(Resident {
+        total: kb("VmRSS:"),
+        anon: kb("RssAnon:"),
+        file: kb("RssFile:"),
+        shmem: kb("RssShmem:"),
+    })
+}
+
+/// Shared memory of an iceoryx2 domain: files in `/dev/shm` whose names
+/// start with `iceoryx2_prefix`, as (apparent bytes, allocated bytes).
+pub fn shm_usage(iceoryx2_prefix: &str) -> (u64, u64) {
+    shm_usage_in(Path::new("/dev/shm"), iceoryx2_prefix)
+}
+
+fn shm_usage_in(dir: &Path, prefix: &str) -> (u64, u64) {
+    use std::os::unix::fs::MetadataExt;
+    let Ok(rd) = std::fs::read_dir(dir) else {
+        return (0, 0);
+    };
+    rd.flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+        .filter_map(|e| e.metadata().ok())
+        .fold((0, 0), |(len, alloc), m| {
+            (len + m.len(), alloc + m.blocks() * 512)
+        })
+}
+
+/// Removes what is left in `/dev/shm` of a private iceoryx2 domain
+/// (iceoryx2 keeps one management segment per domain). Call only when no
+/// process uses the domain any more.
+pub fn remove_domain(iceoryx2_prefix: &str) {
+    if iceoryx2_prefix.is_empty() {
+        return;
+    }
+    if let Ok(rd) = std::fs::read_dir("/dev/shm") {
+        for e in rd.flatten() {
+            if e.file_name().to_string_lossy().starts_with(iceoryx2_prefix) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+}
+
+/// Children of `pid` with their command lines (from `/proc/*/stat`).
+pub fn children(pid: u32) -> Vec<(u32, String)> {
+    let Ok(rd) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    let mut out = Vec::new();
+    for e in rd.flatten() {
+        let Ok(child) = e.file_name().to_string_lossy().parse::<u32>() else {
+            continue;
+        };
+        let Ok(stat) = std::fs::read_to_string(format!("/proc/{child}/stat")) else {
+            continue;
+        };
+        let Some(close) = stat.rfind(')') else {
+            continue;
+        };
+        let ppid = stat[close + 2..]
+            .split_whitespace()
+            .nth(1)
+            .and_then(|p| p.parse::<u32>().ok());
+        if ppid == Some(pid) {
+            let cmd = std::fs::read(format!("/proc/{child}/cmdline"))
+                .map(|b| {
+                    b.split(|&c| c == 0)
+                        .map(|a| String::from_utf8_lossy(a).into_owned())
+                        .collect::<Vec<_>>()
+                        .join(" ")
+                })
+                .unwrap_or_default();
+            out.push((child, cmd.trim().to_owned()));
+        }
+    }
+    out.sort();
+    out
+}
+
+/// The machine, for reports: CPU model, cores, load average, kernel.
+#[derive(Debug, Clone, Serialize)]
+pub struct Machine {
+    /// `model name` of the first CPU.
+    pub cpu: String,
+    /// Online cores.
+    pub cores: usize,
+    /// 1-minute load average when the run started.
+    pub load_1m: f64,
+    /// Kernel release.
+    pub kernel: String,
+}
+
+/// Reads [`Machine`].
+pub fn machine() -> Machine {
+    let cpuinfo = std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default();
+    let cpu = cpuinfo
+        .lines()
+        .find_map(|l| l.strip_prefix("model name"))
+        .map(|v| v.trim_start_matches([' ', '\t', ':']).to_owned())
+        .unwrap_or_else(|| "unknown".into());
+    let load_1m = std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .and_then(|s| s.split_whitespace().next().and_then(|v| v.parse().ok()))
+        .unwrap_or(0.0);
+    let kernel = std::fs::read_to_string("/proc/sys/kernel/osrelease")
+        .map(|s| s.trim().to_owned())
+        .unwrap_or_default();
+    Machine {
+        cpu,
+        cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
+        load_1m,
+        kernel,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn percentiles_are_nearest_rank() {
+        let v: Vec<f64> = (1..=100).map(f64::from).collect();
+        let d = Distribution::of(&v);
+        assert_eq!(
+            (d.n, d.min, d.p50, d.p90, d.p99, d.max),
+            (100, 1.0, 50.0, 90.0, 99.0, 100.0)
+        );
+        assert!((d.mean - 50.5).abs() < 1e-12);
+        assert_eq!(Distribution::of(&[]).n, 0);
+    }
+
+    #[test]
+    fn own_process_is_visible_in_proc() {
+        let me = std::process::id();
+        let burn: u64 = (0..5_000_000u64).map(std::hint::black_box).sum();
+        assert!(burn > 0);
+        assert!(proc_cpu_seconds(me).is_some());
+        let r = resident(me).unwrap();
+        assert!(r.total > 0 && r.anon > 0 && r.total >= r.anon);
+        assert!(process_cpu_ns() > 0);
+    }
+
+    #[test]
+    fn shm_usage_sums_files_of_the_prefix_only() {
+        let dir = std::env::temp_dir().join(format!("hde-bench-shm-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        std::fs::write(dir.join("pfx_a"), vec![1u8; 10_000]).unwrap();
+        std::fs::write(dir.join("pfx_b"), vec![1u8; 5_000]).unwrap();
+        std::fs::write(dir.join("other"), vec![1u8; 7_000]).unwrap();
+        let (len, alloc) = shm_usage_in(&dir, "pfx_");
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert_eq!(len, 15_000);
+        assert!(alloc >= 15_000);
+    }
+}
