@@ -138,12 +138,71 @@ fn a_missing_model_is_refused_before_anything_starts() {
 }
 
 #[test]
-fn an_invalid_config_names_the_key() {
-    let inst = Instance::new("badcfg", "[source]\nfps = -1\n");
-    let out = inst.hde(&["run", "--frames", "10"]).output().unwrap();
-    assert!(!out.status.success());
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("`source.fps` = -1"), "{err}");
+fn an_invalid_config_is_refused_with_the_same_precise_message_everywhere() {
+    // (tag, bad TOML, the bad line, the message after "FILE:LINE:")
+    let cases = [
+        (
+            "type",
+            "[source]\nfps = \"fast\"\n",
+            "fps = \"fast\"",
+            "7: `source.fps` has the wrong type: found string \"fast\", expected a number",
+        ),
+        (
+            "unknown",
+            "[raycast]\nmax_range = 100.0\n",
+            "max_range = 100.0",
+            "1: unknown key `raycast.max_range`; the keys of [raycast] are `ground_z`, \
+             `max_range_m`, `pose_tolerance_ms`, `footprint_correction`, `pixel_sigma`, \
+             `min_confidence`",
+        ),
+        (
+            "range",
+            "[source]\nfps = -1\n",
+            "fps = -1",
+            "1: `source.fps` = -1 is invalid: expected a rate in (0, 1000] frames per second",
+        ),
+    ];
+    for (tag, bad, line, tail) in cases {
+        let inst = Instance::new(&format!("badcfg{tag}"), bad);
+        let text = std::fs::read_to_string(&inst.config).unwrap();
+        let n = text.lines().position(|l| l == line).expect("bad line") + 1;
+        let expected = format!("hde: error: {}:{n}:{tail}", inst.config.display());
+        let check = std::process::Command::new(hde_integration_tests::hde())
+            .args(["config", "check"])
+            .arg(&inst.config)
+            .output()
+            .unwrap();
+        let via_env = std::process::Command::new(hde_integration_tests::hde())
+            .args(["stage", "capture"])
+            .env("HDE_CONFIG", &inst.config)
+            .env_remove("HDE_CONFIG_TOML")
+            .output()
+            .unwrap();
+        let runs = [
+            ("hde config check", check),
+            (
+                "hde run",
+                inst.hde(&["run", "--frames", "10"]).output().unwrap(),
+            ),
+            (
+                "hde stage crop",
+                inst.hde(&["stage", "crop"]).output().unwrap(),
+            ),
+            ("HDE_CONFIG= hde stage capture", via_env),
+            ("hde status", inst.hde(&["status"]).output().unwrap()),
+        ];
+        for (what, out) in runs {
+            assert!(!out.status.success(), "{what} accepted {bad:?}");
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(
+                err.trim_end().lines().last(),
+                Some(expected.as_str()),
+                "{what}: {err}"
+            );
+        }
+        // Refused before anything was created.
+        inst.assert_clean();
+    }
 }
 
 #[test]

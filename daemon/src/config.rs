@@ -624,24 +624,76 @@ mod tests {
         );
     }
 
-    #[test]
-    fn unknown_keys_are_errors_naming_the_key() {
-        let e = Config::parse("[source]\nfsp = 30\n", "t.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("t.toml") && e.contains("fsp"), "{e}");
-        let e = Config::parse("[sauce]\n", "t.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("sauce"), "{e}");
+    /// The exact one-line message of `text`.
+    fn message(text: &str) -> String {
+        Config::parse(text, "t.toml").unwrap_err().to_string()
     }
 
     #[test]
-    fn wrong_types_name_the_key() {
-        let e = Config::parse("[source]\nfps = \"fast\"\n", "t.toml")
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("fps"), "{e}");
+    fn unknown_keys_get_one_precise_line() {
+        assert_eq!(
+            message("[source]\nfps = 30.0\nfsp = 30\n"),
+            "t.toml:3:1: unknown key `source.fsp`; the keys of [source] are \
+             `uri`, `fps`, `frames`, `source_id`"
+        );
+        assert_eq!(
+            message("\n[sauce]\n"),
+            "t.toml:2:2: unknown key `sauce`; the top-level tables are `instance`, `source`, \
+             `synthetic`, `model`, `crop`, `raycast`, `supervisor`"
+        );
+    }
+
+    #[test]
+    fn wrong_types_get_one_precise_line() {
+        assert_eq!(
+            message("[source]\nfps = \"fast\"\n"),
+            "t.toml:2:7: `source.fps` has the wrong type: found string \"fast\", expected a number"
+        );
+        assert_eq!(
+            message("[raycast]\nfootprint_correction = 1\n"),
+            "t.toml:2:24: `raycast.footprint_correction` has the wrong type: found integer `1`, \
+             expected a boolean"
+        );
+        assert_eq!(
+            message("[synthetic]\nrange_m = [10.0, \"far\"]\n"),
+            "t.toml:2:18: `synthetic.range_m[1]` has the wrong type: found string \"far\", \
+             expected a number"
+        );
+        assert_eq!(
+            message("source = 3\n"),
+            "t.toml:1:10: `source` has the wrong type: found integer `3`, expected a table"
+        );
+        assert_eq!(
+            message("[model]\nthreads = -2\n"),
+            "t.toml:2:11: `model.threads` has an invalid value: found integer `-2`, \
+             expected a whole number >= 0"
+        );
+    }
+
+    #[test]
+    fn out_of_range_values_get_one_precise_line() {
+        assert_eq!(
+            message("[raycast]\nground_z = 0.0\n  min_confidence = 1.5\n"),
+            "t.toml:3:3: `raycast.min_confidence` = 1.5 is invalid: expected 0 ..= 1"
+        );
+        assert_eq!(
+            message("[supervisor]\nrestart_backoff_min_ms = 9000\n"),
+            "t.toml:2:1: `supervisor.restart_backoff_min_ms` = 9000 is invalid: \
+             expected 1 ..= supervisor.restart_backoff_max_ms"
+        );
+        // Inline tables are located too.
+        assert_eq!(
+            message("crop = { min_box_px = 0.5 }\n"),
+            "t.toml:1:10: `crop.min_box_px` = 0.5 is invalid: expected a size >= 1 pixel"
+        );
+    }
+
+    #[test]
+    fn syntax_errors_get_one_line_with_the_position() {
+        assert_eq!(
+            message("[source]\nuri = \"synthetic\n"),
+            "t.toml:2:17: invalid basic string, expected `\"`"
+        );
     }
 
     #[test]
@@ -651,7 +703,7 @@ mod tests {
             .to_string();
         assert_eq!(
             e,
-            "t.toml: `source.fps` = -3 is invalid: expected a rate in (0, 1000] frames per second"
+            "t.toml:2:1: `source.fps` = -3 is invalid: expected a rate in (0, 1000] frames per second"
         );
         let e = Config::parse("[synthetic]\nactor = \"horse\"\n", "t.toml")
             .unwrap_err()
