@@ -244,8 +244,18 @@ pub fn crop_into(
     let rows = Axis::new(g.cy, g.side, b.y0, b.y1, frame.height);
     const PLANE: usize = CROP_SIZE * CROP_SIZE;
     const INV: f32 = 1.0 / 127.5;
+    // Valid columns are one contiguous run (the box ∩ the frame); outside
+    // it the crop is padding.
+    let j_lo = cols.valid.iter().position(|&v| v).unwrap_or(CROP_SIZE);
+    let j_hi = cols.valid.iter().rposition(|&v| v).map_or(j_lo, |k| k + 1);
+    let row_bytes = frame.width as usize * 3;
     let (r_plane, rest) = out.split_at_mut(PLANE);
     let (g_plane, b_plane) = rest.split_at_mut(PLANE);
+    let pad = |p: &mut [MaybeUninit<f32>]| {
+        for v in p {
+            v.write(0.0);
+        }
+    };
     for i in 0..CROP_SIZE {
         let o = i * CROP_SIZE;
         let (rr, gg, bb) = (
@@ -253,30 +263,33 @@ pub fn crop_into(
             &mut g_plane[o..o + CROP_SIZE],
             &mut b_plane[o..o + CROP_SIZE],
         );
-        if !rows.valid[i] {
-            for k in 0..CROP_SIZE {
-                rr[k].write(0.0);
-                gg[k].write(0.0);
-                bb[k].write(0.0);
-            }
+        if !rows.valid[i] || j_lo >= j_hi {
+            pad(rr);
+            pad(gg);
+            pad(bb);
             continue;
         }
-        let row0 = &frame.data[rows.i0[i] as usize * frame.stride..];
-        let row1 = &frame.data[rows.i1[i] as usize * frame.stride..];
+        pad(&mut rr[..j_lo]);
+        pad(&mut gg[..j_lo]);
+        pad(&mut bb[..j_lo]);
+        pad(&mut rr[j_hi..]);
+        pad(&mut gg[j_hi..]);
+        pad(&mut bb[j_hi..]);
+        let r0 = rows.i0[i] as usize * frame.stride;
+        let r1 = rows.i1[i] as usize * frame.stride;
+        // Rows as pixels: one bounds check per pixel read instead of one
+        // per byte.
+        let (row0, _) = frame.data[r0..r0 + row_bytes].as_chunks::<3>();
+        let (row1, _) = frame.data[r1..r1 + row_bytes].as_chunks::<3>();
         let wy = rows.w1[i];
-        for j in 0..CROP_SIZE {
-            if !cols.valid[j] {
-                rr[j].write(0.0);
-                gg[j].write(0.0);
-                bb[j].write(0.0);
-                continue;
-            }
-            let (a, c) = (cols.i0[j] as usize * 3, cols.i1[j] as usize * 3);
+        for j in j_lo..j_hi {
+            let (a, c) = (cols.i0[j] as usize, cols.i1[j] as usize);
             let wx = cols.w1[j];
+            let (p00, p01, p10, p11) = (row0[a], row0[c], row1[a], row1[c]);
             let mut px = [0.0f32; 3];
             for (ch, v) in px.iter_mut().enumerate() {
-                let top = row0[a + ch] as f32 + (row0[c + ch] as f32 - row0[a + ch] as f32) * wx;
-                let bot = row1[a + ch] as f32 + (row1[c + ch] as f32 - row1[a + ch] as f32) * wx;
+                let top = p00[ch] as f32 + (p01[ch] as f32 - p00[ch] as f32) * wx;
+                let bot = p10[ch] as f32 + (p11[ch] as f32 - p10[ch] as f32) * wx;
                 *v = (top + (bot - top) * wy) * INV - 1.0;
             }
             rr[j].write(px[0]);
