@@ -376,8 +376,98 @@ pub fn headline(r: &Results) -> Vec<String> {
     v
 }
 
-/// The Markdown report.
-pub fn markdown(r: &Results, commands: &str) -> String {
+/// One target of the benchmark issue: what it asks, what this run
+/// measured, and whether it was met.
+#[derive(Debug, Clone, Serialize)]
+pub struct Target {
+    /// The goal.
+    pub goal: String,
+    /// The measured figure.
+    pub measured: String,
+    /// Met?
+    pub met: bool,
+}
+
+/// The targets, judged on this run's numbers.
+pub fn targets(r: &Results) -> Vec<Target> {
+    let mut v = Vec::new();
+    if let (Some(i), Some(s)) = (
+        hop(r, Transport::Iceoryx2, "720p", false),
+        hop(r, Transport::Socket, "720p", false),
+    ) {
+        let ratio = s.latency_us.p50 / i.latency_us.p50;
+        v.push(Target {
+            goal: "iceoryx2 720p hop ≥ 40× faster than the socket (full rate, median)".into(),
+            measured: format!("{ratio:.1}×"),
+            met: ratio >= 40.0,
+        });
+    }
+    if let (Some(p), Some(m)) = (
+        r.pipeline.iter().find(|p| p.fps == 30.0),
+        r.monolithic.iter().find(|m| m.fps == 30.0),
+    ) {
+        let d50 = p.latency_us.p50 - m.latency_us.p50;
+        let d99 = p.latency_us.p99 - m.latency_us.p99;
+        v.push(Target {
+            goal: "30 fps: multi-process median within 300 µs of monolithic".into(),
+            measured: format!("{d50:+.0} µs"),
+            met: d50 <= 300.0,
+        });
+        v.push(Target {
+            goal: "30 fps: multi-process p99 within 2 ms of monolithic".into(),
+            measured: format!("{:+.2} ms", d99 / 1e3),
+            met: d99 <= 2000.0,
+        });
+    }
+    if let (Some(ours), Some(base)) = (
+        kernel(r, "crop/1080p/hde/large"),
+        kernel(r, "crop/1080p/image/large"),
+    ) {
+        v.push(Target {
+            goal: "crop kernel ≤ 150 µs, large box, 1080p".into(),
+            measured: format!("{ours:.0} µs"),
+            met: ours <= 150.0,
+        });
+        v.push(Target {
+            goal: "crop kernel ≥ 5× faster than the `image` crate".into(),
+            measured: format!("{:.1}×", base / ours),
+            met: base / ours >= 5.0,
+        });
+    }
+    for fps in [30.0, 60.0] {
+        if let Some(p) = r.pipeline.iter().find(|p| p.fps == fps) {
+            v.push(Target {
+                goal: format!("no dropped frame at {fps} fps over the run"),
+                measured: format!(
+                    "{} dropped, {} missing at the planner, of {} frames in {:.0} s",
+                    p.dropped,
+                    p.missing,
+                    p.frames,
+                    p.frames as f64 / fps
+                ),
+                met: p.dropped == 0 && p.missing == 0,
+            });
+        }
+    }
+    if let Some(p) = r.pipeline.iter().find(|p| p.fps == 30.0) {
+        let cpu: f64 = p
+            .processes
+            .iter()
+            .filter(|x| x.name != "infer")
+            .map(|x| x.cpu_percent)
+            .sum();
+        v.push(Target {
+            goal: "whole daemon < 15 % of one core at 30 fps, excluding inference".into(),
+            measured: format!("{cpu:.1} %"),
+            met: cpu < 15.0,
+        });
+    }
+    v
+}
+
+/// The Markdown report; `analysis` (hand-written Markdown, kept in
+/// `benches/analysis.md`) follows the targets table.
+pub fn markdown(r: &Results, commands: &str, analysis: &str) -> String {
     let mut s = String::new();
     let m = &r.machine;
     let _ = writeln!(s, "# hde benchmark report\n");
@@ -391,6 +481,14 @@ pub fn markdown(r: &Results, commands: &str) -> String {
     let _ = writeln!(s, "## Headline\n");
     for h in headline(r) {
         let _ = writeln!(s, "* {h}");
+    }
+    let _ = writeln!(s, "\n| target | this run | |\n|---|---|---|");
+    for t in targets(r) {
+        let verdict = if t.met { "met" } else { "**missed**" };
+        let _ = writeln!(s, "| {} | {} | {verdict} |", t.goal, t.measured);
+    }
+    if !analysis.trim().is_empty() {
+        let _ = writeln!(s, "\n{}", analysis.trim());
     }
     let _ = writeln!(
         s,
@@ -584,4 +682,120 @@ pub fn markdown(r: &Results, commands: &str) -> String {
     }
     let _ = writeln!(s, "\n## Regenerate\n\n```\n{commands}\n```");
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::e2e::{ProcessResources, Segment};
+    use crate::measure::{Distribution, Resident};
+
+    fn dist(p50: f64) -> Distribution {
+        Distribution::of(&[p50 * 0.8, p50, p50, p50 * 1.1, p50 * 2.0])
+    }
+
+    fn results() -> Results {
+        let hop = |t, us| HopResult {
+            transport: t,
+            frame: "720p".into(),
+            bytes: 2_764_800,
+            period_us: 0,
+            hops: 5,
+            latency_us: dist(us),
+            cpu_us_per_hop: us,
+        };
+        Results {
+            machine: crate::measure::machine(),
+            date: "today".into(),
+            transport: vec![hop(Transport::Iceoryx2, 5.0), hop(Transport::Socket, 300.0)],
+            inference: Vec::new(),
+            pipeline: vec![PipelineResult {
+                fps: 30.0,
+                frames: 100,
+                poses_received: 100,
+                missing: 0,
+                dropped: 0,
+                restarts: 0,
+                pace: 1.0,
+                latency_us: dist(1500.0),
+                segments: vec![
+                    Segment {
+                        name: "capture→crop".into(),
+                        p50_us: 200.0,
+                        p99_us: 400.0,
+                        work_p50_us: Some(150.0),
+                    },
+                    Segment {
+                        name: "crop→infer".into(),
+                        p50_us: 1200.0,
+                        p99_us: 2000.0,
+                        work_p50_us: Some(1100.0),
+                    },
+                ],
+                processes: vec![
+                    ProcessResources {
+                        name: "capture".into(),
+                        cpu_percent: 2.0,
+                        resident: Resident::default(),
+                    },
+                    ProcessResources {
+                        name: "infer".into(),
+                        cpu_percent: 5.0,
+                        resident: Resident::default(),
+                    },
+                ],
+                shm_bytes: (1 << 20, 1 << 19),
+                samples_us: vec![1400.0, 1500.0, 1600.0],
+            }],
+            monolithic: vec![MonoResult {
+                fps: 30.0,
+                frames: 100,
+                latency_us: dist(1300.0),
+                cpu_us_per_frame: 1300.0,
+                samples_us: vec![1200.0, 1300.0, 1400.0],
+            }],
+            rate_search: vec![(120.0, true), (200.0, false)],
+            kernels: vec![
+                Kernel {
+                    id: "crop/1080p/hde/large".into(),
+                    median_us: 120.0,
+                },
+                Kernel {
+                    id: "crop/1080p/image/large".into(),
+                    median_us: 9000.0,
+                },
+            ],
+        }
+    }
+
+    #[test]
+    fn targets_are_judged_on_the_numbers() {
+        let t = targets(&results());
+        let get = |g: &str| t.iter().find(|t| t.goal.contains(g)).unwrap();
+        assert!(get("40×").met && get("40×").measured == "60.0×");
+        assert!(get("within 300 µs").met && get("within 300 µs").measured == "+200 µs");
+        assert!(get("≤ 150 µs").met && get("5× faster").measured == "75.0×");
+        assert!(get("15 %").met && get("15 %").measured == "2.0 %");
+        assert!(get("at 30 fps over").met);
+    }
+
+    #[test]
+    fn report_and_plots_are_written() {
+        let r = results();
+        let md = markdown(&r, "make bench", "Reading: fine.");
+        assert!(md.contains("| 720p | full | Iceoryx2 | 5.0 |"), "{md}");
+        assert!(md.contains("Reading: fine."));
+        assert!(md.contains("highest sustained rate"));
+        assert!(md.contains("**120 fps**"));
+        let dir = std::env::temp_dir().join(format!("hde-bench-report-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        plot_latency(&r, &dir.join("l.png")).expect("plot (needs fonts-dejavu-core)");
+        plot_breakdown(&r, &dir.join("b.png")).expect("plot");
+        let sizes: Vec<u64> = ["l.png", "b.png"]
+            .iter()
+            .map(|f| std::fs::metadata(dir.join(f)).unwrap().len())
+            .collect();
+        std::fs::remove_dir_all(&dir).unwrap();
+        assert!(sizes.iter().all(|&s| s > 5_000), "{sizes:?}");
+    }
 }

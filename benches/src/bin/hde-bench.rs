@@ -240,10 +240,13 @@ fn write(out: &Path, r: &Results, failures: &[String]) -> Result<()> {
     .context("writing results.json")?;
     report::plot_latency(r, &out.join("latency.png")).context("latency plot")?;
     report::plot_breakdown(r, &out.join("breakdown.png")).context("breakdown plot")?;
+    // The hand-written reading of the figures lives beside the report.
+    let analysis = std::fs::read_to_string(out.join("analysis.md")).unwrap_or_default();
     let mut md = report::markdown(
         r,
         "make bench        # criterion kernels, then hde-bench all (about 12 minutes)\n\
          make bench-quick  # the same with short runs, to check the harness",
+        &analysis,
     );
     if !failures.is_empty() {
         md.push_str("\n## Failed steps\n\n");
