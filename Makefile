@@ -8,7 +8,7 @@ ORT_DIR    := .deps/onnxruntime
 ORT_LIB    := $(ORT_DIR)/libonnxruntime.so.1.31.1
 HDE        := target/release/hde
 
-.PHONY: all setup build run test lint unit integration bench bench-quick clean distclean
+.PHONY: all setup build run test lint unit integration bench bench-quick chaos clean distclean
 
 all: build
 
@@ -34,6 +34,11 @@ run: build
 test: build lint
 	$(CARGO) test --release --workspace
 	$(CARGO) bench --workspace --no-run
+
+## chaos: the chaos test with 50 random SIGKILLs at 60 fps (make test runs 6)
+CHAOS_KILLS ?= 50
+chaos: build
+	HDE_CHAOS_KILLS=$(CHAOS_KILLS) $(CARGO) test --release -p hde-integration-tests --test chaos -- --nocapture
 
 ## bench: criterion kernels, then transport, inference and end-to-end runs;
 ## regenerates benches/REPORT.md and its plots (about 12 minutes, 2 cores)

@@ -13,11 +13,6 @@ fn sigkill_of_each_stage_is_survived_and_poses_resume_within_a_second() {
     // A restart back-off longer than the staleness limit makes the gap
     // visible to the client every time.
     let inst = Instance::new("kill", "[supervisor]\nrestart_backoff_min_ms = 250\n");
-    // The instance's own [supervisor] table is replaced by this one.
-    let text = std::fs::read_to_string(&inst.config)
-        .unwrap()
-        .replace("[supervisor]\nrestart_backoff_min_ms = 50\n\n", "");
-    std::fs::write(&inst.config, text).unwrap();
     let mut run = inst.spawn_run(&[]);
     let mut client = PoseSubscriber::builder()
         .prefix(&inst.prefix)

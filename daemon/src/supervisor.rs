@@ -24,6 +24,9 @@ use crate::ipc::{self, Svc};
 use crate::notify::Notifier;
 use crate::summary::{Recorder, Summary};
 
+/// Supervisor tick: reaping, restarts, health, watchdog.
+const TICK: Duration = Duration::from_millis(20);
+
 /// Stages in start order (downstream first).
 pub const START_ORDER: [Stage; 4] = [Stage::Raycast, Stage::Infer, Stage::Crop, Stage::Capture];
 
@@ -249,9 +252,10 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
     let sg = ws.attach_notification(&stats_in.listener).map_err(wse)?;
     let pg = ws.attach_notification(&poses_in.listener).map_err(wse)?;
     let tg = ws.attach_notification(&truth_in.listener).map_err(wse)?;
-    let tick = ws
-        .attach_interval(Duration::from_millis(100))
-        .map_err(wse)?;
+    // The tick bounds how late a dead stage is noticed and restarted: it
+    // is part of every crash's pose gap, so it is short (a tick costs a
+    // few `waitpid`s).
+    let tick = ws.attach_interval(TICK).map_err(wse)?;
 
     let toml = cfg.to_toml();
     // The capture timeline's epoch, once the first capture reported it.

@@ -64,7 +64,8 @@ pub struct Instance {
 
 impl Instance {
     /// A new instance whose config has `extra` TOML appended (sections
-    /// other than `[instance]`).
+    /// other than `[instance]`). Its `[supervisor]` table, if any, replaces
+    /// the default one (restart back-off from 50 ms).
     pub fn new(tag: &str, extra: &str) -> Instance {
         let n = COUNTER.fetch_add(1, Ordering::Relaxed);
         let pid = std::process::id();
@@ -73,9 +74,14 @@ impl Instance {
         let dir = std::env::temp_dir().join(format!("hde-test-{pid}-{n}"));
         std::fs::create_dir_all(&dir).expect("temp dir");
         let config = dir.join("hde.toml");
+        let supervisor = if extra.contains("[supervisor]") {
+            ""
+        } else {
+            "[supervisor]\nrestart_backoff_min_ms = 50\n\n"
+        };
         let text = format!(
             "[instance]\nprefix = \"{prefix}\"\niceoryx2_prefix = \"{iox_prefix}\"\n\n\
-             [supervisor]\nrestart_backoff_min_ms = 50\n\n{extra}"
+             {supervisor}{extra}"
         );
         std::fs::write(&config, text).expect("write config");
         Instance {
