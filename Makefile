@@ -8,7 +8,7 @@ ORT_DIR    := .deps/onnxruntime
 ORT_LIB    := $(ORT_DIR)/libonnxruntime.so.1.31.1
 HDE        := target/release/hde
 
-.PHONY: all setup build run test lint unit integration bench bench-quick chaos clean distclean
+.PHONY: all setup build run test lint unit integration bench bench-quick chaos soak clean distclean
 
 all: build
 
@@ -39,6 +39,12 @@ test: build lint
 CHAOS_KILLS ?= 50
 chaos: build
 	HDE_CHAOS_KILLS=$(CHAOS_KILLS) $(CARGO) test --release -p hde-integration-tests --test chaos -- --nocapture
+
+## soak: the pipeline at 60 fps for SOAK_MINUTES (default 60), sampled every
+## minute; writes benches/SOAK.md with growth per hour
+SOAK_MINUTES ?= 60
+soak: build
+	target/release/hde-soak --minutes $(SOAK_MINUTES)
 
 ## bench: criterion kernels, then transport, inference and end-to-end runs;
 ## regenerates benches/REPORT.md and its plots (about 12 minutes, 2 cores)

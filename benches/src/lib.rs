@@ -9,7 +9,9 @@
 //!   breakdown and each process's CPU and memory;
 //! * [`baseline`]: the `image`-crate crop the criterion kernel bench
 //!   (`benches/kernels.rs`) compares the hand-written kernel with;
-//! * [`report`]: `REPORT.md` and its plots from the results.
+//! * [`report`]: `REPORT.md` and its plots from the results;
+//! * [`soak`]: hours at 60 fps, growth of memory, descriptors and shared
+//!   memory per hour (`hde-soak`, `make soak`, `SOAK.md`).
 //!
 //! `make bench` runs the criterion kernels and then `hde-bench all`, which
 //! writes `benches/results/*.json` and regenerates `benches/REPORT.md`.
@@ -19,4 +21,5 @@ pub mod e2e;
 pub mod inference;
 pub mod measure;
 pub mod report;
+pub mod soak;
 pub mod transport;

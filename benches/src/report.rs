@@ -140,13 +140,15 @@ pub fn plot_latency(r: &Results, path: &Path) -> Result<(), ReportError> {
     register_font()?;
     let root = BitMapBackend::new(path, (900, 520)).into_drawing_area();
     root.fill(&WHITE).map_err(perr)?;
-    let xmax = r
-        .pipeline
-        .iter()
-        .map(|p| p.latency_us.p99)
-        .chain(r.monolithic.iter().map(|m| m.latency_us.p99))
-        .fold(1000.0f64, f64::max)
-        * 1.3;
+    let all = || {
+        r.pipeline
+            .iter()
+            .flat_map(|p| p.samples_us.iter())
+            .chain(r.monolithic.iter().flat_map(|m| m.samples_us.iter()))
+            .copied()
+    };
+    let xmin = all().fold(f64::INFINITY, f64::min).clamp(1.0, 1e6) * 0.8;
+    let xmax = all().fold(xmin * 10.0, f64::max) * 1.2;
     let mut chart = ChartBuilder::on(&root)
         .caption(
             "capture → pose latency (CDF): multi-process pipeline vs one process",
@@ -155,11 +157,11 @@ pub fn plot_latency(r: &Results, path: &Path) -> Result<(), ReportError> {
         .margin(12)
         .x_label_area_size(42)
         .y_label_area_size(52)
-        .build_cartesian_2d(0f64..xmax, 0f64..1f64)
+        .build_cartesian_2d((xmin..xmax).log_scale(), 0f64..1f64)
         .map_err(perr)?;
     chart
         .configure_mesh()
-        .x_desc("latency (µs)")
+        .x_desc("latency (µs, log scale)")
         .y_desc("share of frames")
         .label_style(("sans-serif", 14))
         .draw()
@@ -171,7 +173,7 @@ pub fn plot_latency(r: &Results, path: &Path) -> Result<(), ReportError> {
         let n = s.len().max(1) as f64;
         s.iter()
             .enumerate()
-            .map(|(i, &x)| (x.min(xmax), (i + 1) as f64 / n))
+            .map(|(i, &x)| (x.clamp(xmin, xmax), (i + 1) as f64 / n))
             .collect()
     };
     for (k, p) in r.pipeline.iter().enumerate() {
@@ -208,21 +210,17 @@ pub fn plot_breakdown(r: &Results, path: &Path) -> Result<(), ReportError> {
     register_font()?;
     let root = BitMapBackend::new(path, (900, 360)).into_drawing_area();
     root.fill(&WHITE).map_err(perr)?;
-    let rows: Vec<(String, Vec<f64>)> = r
-        .pipeline
-        .iter()
-        .map(|p| {
-            (
-                format!("{} fps", p.fps),
-                p.segments.iter().map(|s| s.p50_us).collect(),
-            )
-        })
-        .chain(
-            r.monolithic
-                .iter()
-                .map(|m| (format!("{} fps mono", m.fps), vec![m.latency_us.p50])),
-        )
-        .collect();
+    // Each rate's monolithic bar right below its pipeline bar.
+    let mut rows: Vec<(String, Vec<f64>)> = Vec::new();
+    for p in r.pipeline.iter().rev() {
+        if let Some(m) = r.monolithic.iter().find(|m| m.fps == p.fps) {
+            rows.push((format!("{} fps mono", m.fps), vec![m.latency_us.p50]));
+        }
+        rows.push((
+            format!("{} fps", p.fps),
+            p.segments.iter().map(|s| s.p50_us).collect(),
+        ));
+    }
     let xmax = rows
         .iter()
         .map(|(_, v)| v.iter().sum::<f64>())
