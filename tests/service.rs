@@ -400,3 +400,128 @@ fn status_of_a_pipeline_with_a_stuck_stage_is_unhealthy() {
     assert!(wait_with_timeout(&mut run, Duration::from_secs(30)).success());
     inst.assert_clean();
 }
+
+/// Parses journald's native protocol: `KEY=value` lines, or `KEY`, a
+/// little-endian u64 length, the value and a newline.
+fn journal_fields(mut d: &[u8]) -> Vec<(String, String)> {
+    let mut fields = Vec::new();
+    while !d.is_empty() {
+        let Some(nl) = d.iter().position(|&b| b == b'\n') else {
+            break;
+        };
+        let line = &d[..nl];
+        if let Some(eq) = line.iter().position(|&b| b == b'=') {
+            fields.push((
+                String::from_utf8_lossy(&line[..eq]).into_owned(),
+                String::from_utf8_lossy(&line[eq + 1..]).into_owned(),
+            ));
+            d = &d[nl + 1..];
+        } else {
+            let key = String::from_utf8_lossy(line).into_owned();
+            let rest = &d[nl + 1..];
+            let Some(len) = rest.get(..8) else { break };
+            let len = u64::from_le_bytes(len.try_into().unwrap()) as usize;
+            let Some(value) = rest.get(8..8 + len) else {
+                break;
+            };
+            fields.push((key, String::from_utf8_lossy(value).into_owned()));
+            d = rest.get(8 + len + 1..).unwrap_or_default();
+        }
+    }
+    fields
+}
+
+#[test]
+fn logs_go_to_journald_with_structured_fields_under_systemd() {
+    // journald's socket is a fixed path: give `hde` its own /run (a private
+    // mount namespace) holding a socket this test reads.
+    let private_run_works = std::process::Command::new("unshare")
+        .args(["-m", "true"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !private_run_works {
+        eprintln!("SKIPPED: `unshare -m` is not permitted here (needs CAP_SYS_ADMIN)");
+        return;
+    }
+    let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    let inst = Instance::new("journal", "");
+    let run_dir = std::env::temp_dir().join(format!("hde-journal-{}", std::process::id()));
+    let journal_dir = run_dir.join("systemd/journal");
+    std::fs::create_dir_all(&journal_dir).unwrap();
+    let sock = UnixDatagram::bind(journal_dir.join("socket")).expect("bind journal socket");
+    // Read as it comes: a full datagram queue blocks the senders.
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let mut buf = vec![0u8; 1 << 16];
+        while let Ok(n) = sock.recv(&mut buf) {
+            if tx.send(journal_fields(&buf[..n])).is_err() {
+                break;
+            }
+        }
+    });
+    let stderr_path = run_dir.join("stderr");
+    let journal_run = |args: &[&str]| {
+        let stderr = std::fs::File::create(&stderr_path).unwrap();
+        let meta = std::os::unix::fs::MetadataExt::dev(&stderr.metadata().unwrap());
+        let ino = std::os::unix::fs::MetadataExt::ino(&stderr.metadata().unwrap());
+        let mut cmd = std::process::Command::new("unshare");
+        cmd.args(["-m", "sh", "-c", "mount --bind \"$0\" /run && exec \"$@\""])
+            .arg(&run_dir)
+            .arg(hde_integration_tests::hde())
+            .args(args)
+            .current_dir(hde_integration_tests::repo_root())
+            .env("JOURNAL_STREAM", format!("{meta}:{ino}"))
+            .env_remove("HDE_CONFIG_TOML")
+            .stdout(std::process::Stdio::piped())
+            .stderr(stderr);
+        cmd.output().expect("run hde under unshare")
+    };
+    let config = inst.config.to_str().unwrap();
+    let out = journal_run(&["run", "--quiet", "--frames", "30", "--config", config]);
+    assert!(out.status.success(), "{out:?}");
+    let bad = std::env::temp_dir().join(format!("hde-journal-bad-{}.toml", std::process::id()));
+    std::fs::write(&bad, "[source]\nfps = 0\n").unwrap();
+    let out = journal_run(&["config", "check", bad.to_str().unwrap()]);
+    assert!(!out.status.success());
+    let _ = std::fs::remove_file(&bad);
+
+    let mut entries = Vec::new();
+    while let Ok(e) = rx.recv_timeout(Duration::from_millis(500)) {
+        entries.push(e);
+    }
+    let get = |e: &Vec<(String, String)>, k: &str| {
+        e.iter().find(|(key, _)| key == k).map(|(_, v)| v.clone())
+    };
+    let find = |msg: &str, field: &str, value: &str| {
+        entries.iter().any(|e| {
+            get(e, "MESSAGE").is_some_and(|m| m.contains(msg))
+                && get(e, field).as_deref() == Some(value)
+                && get(e, "SYSLOG_IDENTIFIER").as_deref() == Some("hde")
+        })
+    };
+    let dump = || format!("{entries:#?}");
+    // The supervisor's own events, with the stage as a field.
+    assert!(find("stage running", "STAGE", "capture"), "{}", dump());
+    // A stage process's events carry its span's STAGE field.
+    assert!(find("crop running", "STAGE", "crop"), "{}", dump());
+    assert!(find("pipeline ready", "SEQ", "0"), "{}", dump());
+    // A fatal error: priority "error" and its kind.
+    assert!(
+        find("`source.fps` = 0 is invalid", "ERROR_KIND", "config"),
+        "{}",
+        dump()
+    );
+    assert!(
+        entries
+            .iter()
+            .any(|e| get(e, "ERROR_KIND").as_deref() == Some("config")
+                && get(e, "PRIORITY").as_deref() == Some("3")),
+        "{}",
+        dump()
+    );
+    // Nothing of it as text on stderr.
+    let text = std::fs::read_to_string(&stderr_path).unwrap_or_default();
+    assert!(!text.contains("stage running"), "{text}");
+    let _ = std::fs::remove_dir_all(&run_dir);
+    inst.assert_clean();
+}

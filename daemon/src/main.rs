@@ -151,17 +151,81 @@ fn load_config(common: &InstanceArgs) -> Result<Config> {
     Ok(cfg)
 }
 
-fn init_logging() {
+/// Whether stderr is the journal stream systemd connected (`JOURNAL_STREAM`
+/// is `DEVICE:INODE` of it, and still matches: a child that redirected
+/// stderr elsewhere must not use the journal), per systemd.exec(5).
+fn stderr_is_journal() -> bool {
+    let Some(v) = std::env::var_os("JOURNAL_STREAM") else {
+        return false;
+    };
+    let Some((dev, ino)) = v.to_str().and_then(|v| v.split_once(':')) else {
+        return false;
+    };
+    let (Ok(dev), Ok(ino)) = (dev.parse::<u64>(), ino.parse::<u64>()) else {
+        return false;
+    };
+    // dev_t and ino_t are not u64 on every target.
+    #[allow(clippy::unnecessary_cast)]
+    nix::sys::stat::fstat(std::io::stderr())
+        .is_ok_and(|st| st.st_dev as u64 == dev && st.st_ino as u64 == ino)
+}
+
+/// Logs go to journald, with structured fields (`STAGE`, `SEQ`,
+/// `ERROR_KIND`, …), when run by systemd; readable text on stderr otherwise.
+/// Returns whether the journal is used.
+fn init_logging() -> bool {
+    use tracing_subscriber::prelude::*;
     use tracing_subscriber::EnvFilter;
     let filter = EnvFilter::try_from_env("HDE_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
+    // iceoryx2 logs through its own logger; keep it to errors (IOX2_LOG_LEVEL overrides).
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    if stderr_is_journal() {
+        // Without a reachable journal socket, fall back to text on stderr
+        // (which systemd still stores in the journal, unstructured).
+        if let Ok(layer) = tracing_journald::layer() {
+            let layer = layer
+                .with_field_prefix(None)
+                .with_syslog_identifier("hde".to_owned());
+            if tracing_subscriber::registry()
+                .with(filter)
+                .with(layer)
+                .try_init()
+                .is_ok()
+            {
+                return true;
+            }
+            return false;
+        }
+    }
     let _ = tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .with_target(false)
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .try_init();
-    // iceoryx2 logs through its own logger; keep it to errors (IOX2_LOG_LEVEL overrides).
-    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    false
+}
+
+/// The kind of a fatal error, for the journal's `ERROR_KIND` field.
+fn error_kind(e: &anyhow::Error) -> &'static str {
+    for cause in e.chain() {
+        if cause.is::<hde_daemon::config::ConfigError>() {
+            return "config";
+        }
+        if cause.is::<hde_daemon::paths::NotFound>() {
+            return "not_found";
+        }
+        if cause.is::<hde_daemon::supervisor::SupervisorError>() {
+            return "supervisor";
+        }
+        if cause.is::<hde_daemon::status::StatusError>() {
+            return "status";
+        }
+        if cause.is::<hde_daemon::stages::StageError>() {
+            return "stage";
+        }
+    }
+    "other"
 }
 
 fn run(args: RunArgs) -> Result<()> {
@@ -213,7 +277,7 @@ fn stage(args: StageArgs) -> Result<()> {
             args.name
         );
     };
-    let span = tracing::info_span!("stage", name = stage.name());
+    let span = tracing::info_span!("stage", stage = stage.name());
     let _e = span.enter();
     let exit = match stage {
         Stage::Capture => {
@@ -296,7 +360,7 @@ fn top(args: TopArgs) -> Result<()> {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    init_logging();
+    let journal = init_logging();
     let result = match cli.command {
         Command::Run(a) => run(a),
         Command::Stage(a) => stage(a),
@@ -318,7 +382,11 @@ fn main() -> ExitCode {
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("hde: error: {e:#}");
+            if journal {
+                tracing::error!(error_kind = error_kind(&e), "hde: error: {e:#}");
+            } else {
+                eprintln!("hde: error: {e:#}");
+            }
             ExitCode::FAILURE
         }
     }

@@ -96,7 +96,7 @@ impl CropState {
                 Ok(Some(f)) => {
                     stats.stats.received += 1;
                     if let Err(e) = f.user_header().validate(f.payload().len()) {
-                        warn!(seq = f.user_header().meta.seq, error = %e, "rejecting malformed frame");
+                        warn!(seq = f.user_header().meta.seq, error = %e, error_kind = "bad_frame", "rejecting malformed frame");
                         stats.stats.errors += 1;
                         continue;
                     }
@@ -159,7 +159,7 @@ impl CropState {
             let geometry = match crop_into(&view, &actor.rect, limits, sample.payload_mut()) {
                 Ok(g) => g,
                 Err(e) => {
-                    warn!(seq = h.meta.seq, error = %e, "skipping box");
+                    warn!(seq = h.meta.seq, error = %e, error_kind = "bad_box", "skipping box");
                     stats.stats.errors += 1;
                     continue;
                 }

@@ -62,7 +62,7 @@ pub fn run(
             let raw = match model.run(sample.payload()) {
                 Ok(r) => r,
                 Err(e) => {
-                    warn!(seq = h.meta.seq, error = %e, "inference failed");
+                    warn!(seq = h.meta.seq, error = %e, error_kind = "inference", "inference failed");
                     stats.stats.errors += 1;
                     continue;
                 }

@@ -247,7 +247,7 @@ pub fn run(cfg: &Config) -> Result<StageExit, StageError> {
             match CameraModel::from_pose(p) {
                 Ok(cam) => poses.push(p.meta.capture_ns, cam),
                 Err(e) => {
-                    warn!(seq = p.meta.seq, error = %e, "rejecting camera pose");
+                    warn!(seq = p.meta.seq, error = %e, error_kind = "bad_camera_pose", "rejecting camera pose");
                     stats.stats.errors += 1;
                 }
             }
