@@ -136,6 +136,9 @@ pub struct Synthetic {
     /// (0: render every frame live). For benchmarks, so the source is not
     /// the bottleneck; costs `width × height × 3` bytes per frame.
     pub prerender: u32,
+    /// Publish the actor's true box on `detections` (as a perfect tracker
+    /// would); `false` leaves `detections` to an external tracker.
+    pub publish_boxes: bool,
 }
 
 impl Default for Synthetic {
@@ -151,6 +154,7 @@ impl Default for Synthetic {
             hfov_deg: d.hfov_deg,
             noise: d.noise,
             prerender: 0,
+            publish_boxes: true,
         }
     }
 }

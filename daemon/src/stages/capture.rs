@@ -42,7 +42,16 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
     let n = &ctx.names;
     let frames =
         ipc::output_slice::<u8, FrameHeader>(&ctx.node, &n.frames(), &open::FRAMES, w * h * 3)?;
-    let detections = ipc::output::<Detections, ()>(&ctx.node, &n.detections(), &open::DETECTIONS)?;
+    // Without it, an external tracker owns `detections`.
+    let detections = if cfg.synthetic.publish_boxes {
+        Some(ipc::output::<Detections, ()>(
+            &ctx.node,
+            &n.detections(),
+            &open::DETECTIONS,
+        )?)
+    } else {
+        None
+    };
     let poses = ipc::output::<CameraPose, ()>(&ctx.node, &n.camera_pose(), &open::CAMERA_POSE)?;
     let truth = ipc::output::<GroundTruth, ()>(&ctx.node, &n.ground_truth(), &open::GROUND_TRUTH)?;
     let mut stats = StatsReporter::new(&ctx.node, n, Stage::Capture)?;
@@ -151,11 +160,13 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
                 track_id: 1,
             };
         }
-        detections
-            .publisher
-            .send_copy(det)
-            .map_err(|e| publish_err(&n.detections(), e))?;
-        detections.notify();
+        if let Some(detections) = &detections {
+            detections
+                .publisher
+                .send_copy(det)
+                .map_err(|e| publish_err(&n.detections(), e))?;
+            detections.notify();
+        }
         truth
             .publisher
             .send_copy(GroundTruth {

@@ -126,9 +126,32 @@ impl CropState {
         let mut keep = VecDeque::with_capacity(self.pending.len());
         while let Some(d) = self.pending.pop_front() {
             let Some(actor) = d.actor().copied() else {
-                stats.stats.skipped += 1;
+                if d.actor_index >= 0 {
+                    warn!(
+                        seq = d.meta.seq,
+                        actor_index = d.actor_index,
+                        count = d.count,
+                        error_kind = "bad_actor",
+                        "actor index points past the boxes; skipping frame"
+                    );
+                    stats.stats.errors += 1;
+                } else {
+                    // No actor chosen (e.g. out of view): not an error.
+                    stats.stats.skipped += 1;
+                }
                 continue;
             };
+            if d.actor_track_id != 0 && actor.track_id != d.actor_track_id {
+                warn!(
+                    seq = d.meta.seq,
+                    actor_track_id = d.actor_track_id,
+                    box_track_id = actor.track_id,
+                    error_kind = "bad_actor",
+                    "the actor's box belongs to another track; skipping frame"
+                );
+                stats.stats.errors += 1;
+                continue;
+            }
             let Some(frame) = self
                 .held
                 .iter()
