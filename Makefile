@@ -8,7 +8,7 @@ ORT_DIR    := .deps/onnxruntime
 ORT_LIB    := $(ORT_DIR)/libonnxruntime.so.1.31.1
 HDE        := target/release/hde
 
-.PHONY: all setup build run test lint unit integration bench bench-quick chaos soak clean distclean
+.PHONY: all setup build run test lint unit integration bench bench-quick chaos soak install uninstall clean distclean
 
 all: build
 
@@ -63,6 +63,17 @@ bench: build $(BENCH_MODELS)
 bench-quick: build $(BENCH_MODELS)
 	$(CRITERION) $(CARGO) bench -p hde-benches --bench kernels -- --noplot --warm-up-time 0.5 --measurement-time 1
 	$(CRITERION) target/release/hde-bench --out $(BENCH_OUT)/quick --seconds 10 --search 120 --search-seconds 4 --hops 300 --paced-hops 20 $(addprefix --extra-model ,$(BENCH_MODELS))
+
+## install: hde as a systemd service (binary, ONNX Runtime and its licence,
+## model, /etc/hde/hde.toml, unit, sysusers and tmpfiles entries); honours
+## DESTDIR and PREFIX; never overwrites an edited /etc/hde/hde.toml
+PREFIX  ?= /usr/local
+DESTDIR ?=
+install: build
+	DESTDIR="$(DESTDIR)" PREFIX="$(PREFIX)" HDE_BIN="$(CURDIR)/$(HDE)" deploy/install.sh
+
+uninstall:
+	DESTDIR="$(DESTDIR)" PREFIX="$(PREFIX)" deploy/install.sh --uninstall
 
 lint:
 	$(CARGO) fmt --all -- --check

@@ -7,6 +7,7 @@ packages=(
   pkg-config
   python3-pip       # fetches the ONNX Runtime wheel from PyPI
   fonts-dejavu-core # text in hde-train's report plots
+  systemd           # systemd-analyze verify/security of deploy/hde.service (tests/install.rs)
 )
 missing=()
 for p in "${packages[@]}"; do
