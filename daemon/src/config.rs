@@ -139,6 +139,9 @@ pub struct Synthetic {
     /// Publish the actor's true box on `detections` (as a perfect tracker
     /// would); `false` leaves `detections` to an external tracker.
     pub publish_boxes: bool,
+    /// Publish the drone camera's true pose on `camera_pose`; `false` leaves
+    /// it to an external source (a flight controller bridge).
+    pub publish_camera_pose: bool,
 }
 
 impl Default for Synthetic {
@@ -155,6 +158,7 @@ impl Default for Synthetic {
             noise: d.noise,
             prerender: 0,
             publish_boxes: true,
+            publish_camera_pose: true,
         }
     }
 }

@@ -52,7 +52,15 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
     } else {
         None
     };
-    let poses = ipc::output::<CameraPose, ()>(&ctx.node, &n.camera_pose(), &open::CAMERA_POSE)?;
+    let poses = if cfg.synthetic.publish_camera_pose {
+        Some(ipc::output::<CameraPose, ()>(
+            &ctx.node,
+            &n.camera_pose(),
+            &open::CAMERA_POSE,
+        )?)
+    } else {
+        None
+    };
     let truth = ipc::output::<GroundTruth, ()>(&ctx.node, &n.ground_truth(), &open::GROUND_TRUTH)?;
     let mut stats = StatsReporter::new(&ctx.node, n, Stage::Capture)?;
 
@@ -126,7 +134,9 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
             source_id: cfg.source.source_id,
             ..Default::default()
         };
-        publish_pose(&poses, state, meta, &n.camera_pose())?;
+        if let Some(poses) = &poses {
+            publish_pose(poses, state, meta, &n.camera_pose())?;
+        }
         meta.stamp(Stage::Capture);
         *sample.user_header_mut() = FrameHeader {
             meta,
