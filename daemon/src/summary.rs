@@ -1,5 +1,9 @@
 //! What a run measured: the summary JSON of `hde run --frames N` and the
 //! live line.
+//!
+//! The supervisor runs for days under systemd, so nothing here grows with
+//! the run: counts, sums and maxima are exact, percentiles come from a
+//! fixed-size uniform sample of the run ([`Reservoir`]).
 
 use std::collections::BTreeMap;
 
@@ -81,15 +85,82 @@ pub struct Recorder {
     pub pose_samples: u64,
     /// Latest pose seq.
     pub last_pose_seq: Option<u64>,
-    latencies_ns: Vec<u64>,
-    position_err: Vec<f64>,
-    heading_err_deg: Vec<f64>,
+    latencies_ns: Reservoir<u64>,
+    latency_max_ns: u64,
+    position_err: Reservoir<f64>,
+    heading_err_deg: Reservoir<f64>,
+    /// Scored poses, the sum of their heading errors, and how many were
+    /// within 22.5° and 45°.
+    scored: u64,
+    heading_err_sum: f64,
+    within_22_5: u64,
+    within_45: u64,
     first_pose_ns: Option<u64>,
     last_pose_ns: u64,
 }
 
 /// Ground truth kept for matching (poses lag frames by a few at most).
 const TRUTH_WINDOW: usize = 4096;
+
+/// Samples kept per percentile (4.5 minutes at 60 fps; nearest-rank
+/// quantiles of 16384 uniform samples are within about 1 % in rank).
+pub const RESERVOIR: usize = 16_384;
+
+/// A uniform random sample of at most `cap` values of a stream (Vitter's
+/// algorithm R with a fixed-seed generator, so runs are reproducible).
+#[derive(Debug, Clone)]
+pub struct Reservoir<T> {
+    values: Vec<T>,
+    seen: u64,
+    cap: usize,
+    rng: u64,
+}
+
+impl<T> Default for Reservoir<T> {
+    fn default() -> Self {
+        Reservoir::with_capacity(RESERVOIR)
+    }
+}
+
+impl<T> Reservoir<T> {
+    /// An empty reservoir of `cap` values.
+    pub fn with_capacity(cap: usize) -> Self {
+        Reservoir {
+            values: Vec::new(),
+            seen: 0,
+            cap: cap.max(1),
+            rng: 0x853C_49E6_748F_EA9B,
+        }
+    }
+
+    /// Offers one value of the stream.
+    pub fn push(&mut self, v: T) {
+        self.seen += 1;
+        if self.values.len() < self.cap {
+            self.values.push(v);
+            return;
+        }
+        // splitmix64
+        self.rng = self.rng.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut z = self.rng;
+        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        let j = (z ^ (z >> 31)) % self.seen;
+        if let Some(slot) = self.values.get_mut(j as usize) {
+            *slot = v;
+        }
+    }
+
+    /// The sample.
+    pub fn values(&self) -> &[T] {
+        &self.values
+    }
+
+    /// Values offered so far.
+    pub fn seen(&self) -> u64 {
+        self.seen
+    }
+}
 
 impl Recorder {
     /// Records a ground-truth sample.
@@ -116,6 +187,7 @@ impl Recorder {
         self.poses += 1;
         let lat = p.meta.latency_ns(Stage::Raycast)?;
         self.latencies_ns.push(lat);
+        self.latency_max_ns = self.latency_max_ns.max(lat);
         let done = p.meta.done_ns[Stage::Raycast.index()];
         self.first_pose_ns.get_or_insert(done);
         self.last_pose_ns = done;
@@ -136,22 +208,21 @@ impl Recorder {
             .abs()
             .to_degrees();
         self.heading_err_deg.push(d);
-    }
-
-    /// Heading errors so far (degrees), for the live line.
-    pub fn heading_errors(&self) -> &[f64] {
-        &self.heading_err_deg
+        self.scored += 1;
+        self.heading_err_sum += d;
+        self.within_22_5 += u64::from(d < 22.5);
+        self.within_45 += u64::from(d < 45.0);
     }
 
     /// The summary; `frames`, `restarts` and `dropped` come from the
     /// supervisor's counters.
     pub fn summary(&self, frames: u64, restarts: u64, dropped: u64) -> Summary {
-        let mut lat = self.latencies_ns.clone();
+        let mut lat = self.latencies_ns.values().to_vec();
         let us = |v: u64| v as f64 / 1000.0;
         let latency_us = LatencyUs {
             p50: us(quantile_of(&mut lat, 0.5)),
             p99: us(quantile_of(&mut lat, 0.99)),
-            max: us(lat.iter().copied().max().unwrap_or(0)),
+            max: us(self.latency_max_ns),
         };
         let span_s = self
             .first_pose_ns
@@ -162,8 +233,8 @@ impl Recorder {
         } else {
             0.0
         };
-        let has_truth = !self.position_err.is_empty();
-        let n = self.heading_err_deg.len().max(1) as f64;
+        let has_truth = self.scored > 0;
+        let n = self.scored.max(1) as f64;
         Summary {
             frames,
             poses: self.poses,
@@ -176,25 +247,15 @@ impl Recorder {
             restarts,
             dropped,
             position_error_m: has_truth.then(|| PositionError {
-                median: round(quantile_f(&self.position_err, 0.5), 4),
-                p95: round(quantile_f(&self.position_err, 0.95), 4),
+                median: round(quantile_f(self.position_err.values(), 0.5), 4),
+                p95: round(quantile_f(self.position_err.values(), 0.95), 4),
             }),
             heading_error_deg: has_truth.then(|| HeadingError {
-                median: round(quantile_f(&self.heading_err_deg, 0.5), 2),
-                mean: round(self.heading_err_deg.iter().sum::<f64>() / n, 2),
+                median: round(quantile_f(self.heading_err_deg.values(), 0.5), 2),
+                mean: round(self.heading_err_sum / n, 2),
             }),
-            acc_22_5: has_truth.then(|| {
-                round(
-                    self.heading_err_deg.iter().filter(|&&d| d < 22.5).count() as f64 / n,
-                    4,
-                )
-            }),
-            acc_45: has_truth.then(|| {
-                round(
-                    self.heading_err_deg.iter().filter(|&&d| d < 45.0).count() as f64 / n,
-                    4,
-                )
-            }),
+            acc_22_5: has_truth.then(|| round(self.within_22_5 as f64 / n, 4)),
+            acc_45: has_truth.then(|| round(self.within_45 as f64 / n, 4)),
         }
     }
 }
@@ -219,6 +280,22 @@ pub fn quantile_f(v: &[f64], q: f64) -> f64 {
 mod tests {
     use super::*;
     use hde_shm_types::FrameMeta;
+
+    #[test]
+    fn reservoir_is_bounded_and_uniform() {
+        let mut r = Reservoir::with_capacity(1000);
+        for v in 0..100_000u64 {
+            r.push(v);
+        }
+        assert_eq!((r.values().len(), r.seen()), (1000, 100_000));
+        // A uniform sample of 0..100000: its median near 50000, and values
+        // from late in the stream present.
+        let mut v = r.values().to_vec();
+        let median = quantile_of(&mut v, 0.5);
+        assert!((45_000..55_000).contains(&median), "median {median}");
+        assert!(r.values().iter().any(|&x| x > 90_000));
+        assert!(r.values().iter().any(|&x| x < 10_000));
+    }
 
     fn pose(seq: u64, x: f64, theta: f64, lat_us: u64) -> ActorPose {
         let mut meta = FrameMeta {
