@@ -133,6 +133,54 @@ fn a_missing_model_is_refused_before_anything_starts() {
 }
 
 #[test]
+fn broken_models_stop_the_run_at_start_up_naming_the_problem() {
+    // (fixture, what the error must say); the fixtures are made by
+    // models/standin/make_fixtures.py and checked one by one in
+    // daemon/tests/model_contract.rs; here each goes through `hde run`.
+    let cases = [
+        ("truncated", "ONNX Runtime cannot load model"),
+        ("not_onnx", "ONNX Runtime cannot load model"),
+        (
+            "wrong_input_name",
+            "its input is named `images`; expected `crop`",
+        ),
+        ("wrong_output_name", "expected `heading`"),
+        (
+            "wrong_input_shape",
+            "does not honour the hde model contract",
+        ),
+        (
+            "wrong_output_shape",
+            "does not honour the hde model contract",
+        ),
+        ("wrong_input_type", "does not honour the hde model contract"),
+        (
+            "wrong_output_type",
+            "does not honour the hde model contract",
+        ),
+        ("two_inputs", "does not honour the hde model contract"),
+    ];
+    for (fixture, says) in cases {
+        let inst = Instance::new("badmodel", "");
+        let model = hde_integration_tests::repo_root()
+            .join("daemon/tests/fixtures")
+            .join(format!("{fixture}.onnx"));
+        let model = model.to_string_lossy();
+        let out = inst
+            .hde(&["run", "--frames", "10", "--model", &model])
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{fixture}: the run succeeded");
+        assert!(
+            err.contains(says) && err.contains("failed during start-up"),
+            "{fixture}: expected {says:?} in:\n{err}"
+        );
+        inst.assert_clean();
+    }
+}
+
+#[test]
 fn an_invalid_config_is_refused_with_the_same_precise_message_everywhere() {
     // (tag, bad TOML, the bad line, the message after "FILE:LINE:")
     let cases = [
