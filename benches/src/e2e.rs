@@ -163,6 +163,7 @@ fn run_pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
     let stats = ipc::input::<StageStats, ()>(&node, &names.stats(), &open::STATS).map_err(iox)?;
 
     let mut cmd = Command::new(&o.hde);
+    measure::stop_with_parent(&mut cmd);
     cmd.arg("run")
         .arg("--config")
         .arg(&cfg_path)

@@ -152,6 +152,20 @@ pub fn remove_domain(iceoryx2_prefix: &str) {
     }
 }
 
+/// Makes the child get SIGTERM when this process dies (however it dies),
+/// so an interrupted benchmark never leaves a pipeline running.
+pub fn stop_with_parent(cmd: &mut std::process::Command) {
+    use std::os::unix::process::CommandExt;
+    // SAFETY: prctl is async-signal-safe; nothing else runs between fork
+    // and exec.
+    unsafe {
+        cmd.pre_exec(|| {
+            nix::sys::prctl::set_pdeathsig(nix::sys::signal::Signal::SIGTERM)?;
+            Ok(())
+        });
+    }
+}
+
 /// Children of `pid` with their command lines (from `/proc/*/stat`).
 pub fn children(pid: u32) -> Vec<(u32, String)> {
     let Ok(rd) = std::fs::read_dir("/proc") else {

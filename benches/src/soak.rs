@@ -147,7 +147,9 @@ fn soak(
     let names = ServiceNames::new(&o.prefix).map_err(|e| iox(&e))?;
     let poses = ipc::input::<ActorPose, ()>(&node, &names.actor_pose(), &open::ACTOR_POSE)
         .map_err(|e| iox(&e))?;
-    let child = Command::new(&o.hde)
+    let mut cmd = Command::new(&o.hde);
+    crate::measure::stop_with_parent(&mut cmd);
+    let child = cmd
         .arg("run")
         .arg("--config")
         .arg(path)
