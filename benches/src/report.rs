@@ -701,6 +701,7 @@ mod tests {
             hops: 5,
             latency_us: dist(us),
             cpu_us_per_hop: us,
+            samples_us: Vec::new(),
         };
         Results {
             machine: crate::measure::machine(),

@@ -62,6 +62,9 @@ pub struct HopResult {
     pub latency_us: Distribution,
     /// Process CPU time per hop (both threads), µs.
     pub cpu_us_per_hop: f64,
+    /// The measured latencies, µs.
+    #[serde(skip)]
+    pub samples_us: Vec<f64>,
 }
 
 /// A hop benchmark failed.
@@ -117,6 +120,56 @@ fn pace(deadline: Instant) {
     }
 }
 
+/// Measures every transport in `transports` for `hops` hops each, in
+/// `rounds` interleaved rounds (A B C A B C …), so a slow spell of a shared
+/// machine hits all of them alike instead of one; each round starts with
+/// `warmup` unrecorded hops.
+#[allow(clippy::too_many_arguments)]
+pub fn measure_interleaved(
+    transports: &[Transport],
+    label: &str,
+    size: (u32, u32),
+    hops: usize,
+    warmup: usize,
+    period: Option<Duration>,
+    prefix: &str,
+    rounds: usize,
+) -> Result<Vec<HopResult>, TransportError> {
+    let rounds = rounds.clamp(1, hops.max(1));
+    let mut samples: Vec<Vec<f64>> = vec![Vec::new(); transports.len()];
+    let mut cpu_us: Vec<f64> = vec![0.0; transports.len()];
+    for r in 0..rounds {
+        let n = hops / rounds + usize::from(r < hops % rounds);
+        for (k, &t) in transports.iter().enumerate() {
+            let one = measure(
+                t,
+                label,
+                size,
+                n,
+                warmup,
+                period,
+                &format!("{prefix}r{r}k{k}"),
+            )?;
+            cpu_us[k] += one.cpu_us_per_hop * (n + warmup) as f64;
+            samples[k].extend(one.samples_us);
+        }
+    }
+    Ok(transports
+        .iter()
+        .enumerate()
+        .map(|(k, &t)| HopResult {
+            transport: t,
+            frame: label.to_owned(),
+            bytes: size.0 as usize * size.1 as usize * 3,
+            period_us: period.map_or(0, |p| p.as_micros() as u64),
+            hops: samples[k].len(),
+            latency_us: Distribution::of(&samples[k]),
+            cpu_us_per_hop: cpu_us[k] / (hops + rounds * warmup) as f64,
+            samples_us: std::mem::take(&mut samples[k]),
+        })
+        .collect())
+}
+
 /// Measures `hops` hops of a `width × height` RGB frame after `warmup`
 /// unrecorded ones. `period` `None` = full rate.
 pub fn measure(
@@ -150,6 +203,7 @@ pub fn measure(
         hops,
         latency_us: Distribution::of(&measured),
         cpu_us_per_hop: cpu as f64 / 1e3 / total as f64,
+        samples_us: measured,
     })
 }
 
@@ -346,5 +400,18 @@ mod tests {
         )
         .unwrap();
         assert_eq!((paced.latency_us.n, paced.period_us), (5, 5000));
+        let all = measure_interleaved(
+            &[Transport::Iceoryx2, Transport::Memcpy],
+            "small",
+            (64, 48),
+            10,
+            1,
+            None,
+            &prefix("c"),
+            3,
+        )
+        .unwrap();
+        assert_eq!(all.len(), 2);
+        assert!(all.iter().all(|r| r.hops == 10 && r.latency_us.n == 10));
     }
 }

@@ -38,11 +38,13 @@ pub struct ServiceSpec {
 }
 
 /// `frames`: large samples; crop holds up to 3 while it waits for boxes.
+/// Queue + held = 7 frames: a consumer stalled for 115 ms at 60 fps (a
+/// scheduling hiccup of a loaded companion computer) loses nothing.
 pub const FRAMES: ServiceSpec = ServiceSpec {
     max_publishers: 2,
     max_subscribers: 4,
     history: 0,
-    buffer: 2,
+    buffer: 4,
     borrowed: 3,
     max_loaned: 2,
 };
@@ -64,12 +66,13 @@ pub const CAMERA_POSE: ServiceSpec = ServiceSpec {
     borrowed: 2,
     max_loaned: 2,
 };
-/// `crops`.
+/// `crops`: 8 queued (130 ms at 60 fps) so a stalled inference catches up
+/// instead of losing crops; 442 KB each.
 pub const CROPS: ServiceSpec = ServiceSpec {
     max_publishers: 2,
     max_subscribers: 3,
     history: 0,
-    buffer: 2,
+    buffer: 8,
     borrowed: 2,
     max_loaned: 2,
 };

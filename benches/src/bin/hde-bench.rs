@@ -96,20 +96,22 @@ fn main() -> Result<()> {
             (None, cli.hops),
             (Some(Duration::from_micros(33_333)), cli.paced_hops),
         ] {
-            for t in [Transport::Iceoryx2, Transport::Socket, Transport::Memcpy] {
-                let r = transport::measure(
-                    t,
-                    label,
-                    size,
-                    hops,
-                    hops / 10 + 5,
-                    period,
-                    &format!("{tag}t{}", transport.len()),
-                )
-                .with_context(|| format!("transport {t:?} {label}"))?;
+            let rs = transport::measure_interleaved(
+                &[Transport::Iceoryx2, Transport::Socket, Transport::Memcpy],
+                label,
+                size,
+                hops,
+                hops / 50 + 5,
+                period,
+                &format!("{tag}t{}", transport.len()),
+                5,
+            )
+            .with_context(|| format!("transport {label}"))?;
+            for r in rs {
                 eprintln!(
-                    "transport {label} {:>5} {t:?}: p50 {:.1} µs p99 {:.1} µs",
+                    "transport {label} {:>5} {:?}: p50 {:.1} µs p99 {:.1} µs",
                     if period.is_some() { "30 Hz" } else { "full" },
+                    r.transport,
                     r.latency_us.p50,
                     r.latency_us.p99
                 );
