@@ -40,6 +40,12 @@ CHAOS_KILLS ?= 50
 chaos: build
 	HDE_CHAOS_KILLS=$(CHAOS_KILLS) $(CARGO) test --release -p hde-integration-tests --test chaos -- --nocapture
 
+## fuzz: the property-based fuzz targets (config text and documents, frame
+## headers + crops, box sets, camera poses, headings) with FUZZ_CASES each
+FUZZ_CASES ?= 1000000
+fuzz: setup
+	PROPTEST_CASES=$(FUZZ_CASES) $(CARGO) test --release -p hde-daemon --test fuzz_inputs -- --nocapture
+
 ## soak: the pipeline at 60 fps for SOAK_MINUTES (default 60), sampled every
 ## minute; writes benches/SOAK.md with growth per hour
 SOAK_MINUTES ?= 60

@@ -15,8 +15,8 @@ pub enum CameraError {
     /// A value is NaN or infinite.
     #[error("camera pose has a non-finite {0}")]
     NotFinite(&'static str),
-    /// fx or fy is not positive.
-    #[error("focal lengths must be > 0 (fx = {fx}, fy = {fy})")]
+    /// fx or fy is outside any real camera's range.
+    #[error("focal lengths must be within 1 ..= 1e6 px (fx = {fx}, fy = {fy})")]
     BadFocal {
         /// fx.
         fx: f64,
@@ -76,7 +76,8 @@ impl CameraModel {
         if !p.translation.iter().all(|v| v.is_finite()) {
             return Err(CameraError::NotFinite("translation"));
         }
-        if !(i.fx > 0.0 && i.fy > 0.0) {
+        let plausible = |f: f64| (1.0..=1e6).contains(&f);
+        if !(plausible(i.fx) && plausible(i.fy)) {
             return Err(CameraError::BadFocal { fx: i.fx, fy: i.fy });
         }
         let m = Matrix3::from_row_slice(&p.rotation);
@@ -172,6 +173,11 @@ impl CameraModel {
         }
         let s = -height / d.z;
         let hit = self.centre + d * s;
+        // Extreme (finite) inputs can still overflow; no hit is better than
+        // a non-finite one.
+        if !hit.iter().all(|v| v.is_finite()) {
+            return Err(RayMiss::NoHit);
+        }
         let range = (d * s).norm();
         if range > max_range {
             return Err(RayMiss::BeyondRange(range));
