@@ -199,12 +199,11 @@ proptest! {
         let rotation = if use_rotation {
             // A proper rotation about one axis (so accepted poses happen).
             let (s, c) = angle.sin_cos();
-            let m = match axis {
+            match axis {
                 0 => [1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c],
                 1 => [c, 0.0, s, 0.0, 1.0, 0.0, -s, 0.0, c],
                 _ => [c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0],
-            };
-            m
+            }
         } else {
             rot
         };
