@@ -131,6 +131,7 @@ impl PoseSubscriberBuilder {
             service,
             latest: None,
             received: 0,
+            gaps: 0,
             stale_after: self.stale_after,
             _node: node,
         })
@@ -167,6 +168,7 @@ pub struct PoseSubscriber {
     service: PubSubFactory<ipc::Service, ActorPose, ()>,
     latest: Option<ActorPose>,
     received: u64,
+    gaps: u64,
     stale_after: Duration,
     _node: Node<ipc::Service>,
 }
@@ -203,6 +205,9 @@ impl PoseSubscriber {
         };
         let p = *s.payload();
         self.received += 1;
+        if let Some(prev) = self.latest {
+            self.gaps += p.meta.seq.saturating_sub(prev.meta.seq + 1);
+        }
         self.latest = Some(p);
         Ok(Some(p))
     }
@@ -257,6 +262,14 @@ impl PoseSubscriber {
     /// [`wait`](Self::wait) skipped as outdated).
     pub fn received(&self) -> u64 {
         self.received
+    }
+
+    /// Frames between consecutive poses taken from the stream that this
+    /// subscriber never saw: poses overwritten in its queue because it read
+    /// too slowly (the queue holds 16; the pipeline never waits for a
+    /// client), plus frames the pipeline made no pose for (no actor in view).
+    pub fn gaps(&self) -> u64 {
+        self.gaps
     }
 
     /// Freshness of the stream right now.

@@ -391,6 +391,43 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
             .map_err(|e| SupervisorError::WaitSet(format!("{e:?}")))?;
         if stop_requested(&ws, r) {
             info!("stop requested");
+            // Capture first, then let the frames already captured become
+            // poses before the other stages stop: a stop loses nothing that
+            // was seen. (The termination flag stays set, so this drains by
+            // polling briefly instead of waiting on the WaitSet.)
+            let stop_timeout = Duration::from_millis(cfg.supervisor.stop_timeout_ms);
+            if let Some(p) = procs.iter_mut().find(|p| p.stage == Stage::Capture) {
+                if let Some(mut c) = p.child.take() {
+                    let _ = kill(Pid::from_raw(c.id() as i32), Signal::SIGTERM);
+                    let t0 = Instant::now();
+                    while matches!(c.try_wait(), Ok(None)) && t0.elapsed() < stop_timeout {
+                        std::thread::sleep(Duration::from_millis(5));
+                    }
+                    if matches!(c.try_wait(), Ok(None)) {
+                        let _ = c.kill();
+                        let _ = c.wait();
+                    }
+                }
+            }
+            let t0 = Instant::now();
+            let mut quiet_since = Instant::now();
+            while t0.elapsed() < Duration::from_secs(2) {
+                drain_stats(&mut book);
+                let mut any = false;
+                while let Ok(Some(p)) = poses_in.sub.receive() {
+                    rec.pose(p.payload());
+                    any = true;
+                }
+                if any {
+                    quiet_since = Instant::now();
+                }
+                let accounted =
+                    rec.pose_samples + not_forwarded(&book) >= frames_captured(&book, &rec);
+                if accounted || quiet_since.elapsed() > Duration::from_millis(300) {
+                    break;
+                }
+                std::thread::sleep(Duration::from_millis(5));
+            }
             break;
         }
         if woke_truth {

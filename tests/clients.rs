@@ -1,0 +1,99 @@
+//! Slow and stuck planners: a client that reads slowly or not at all never
+//! stalls the pipeline, never makes it drop a frame, and does not make any
+//! process grow; what the slow client missed is counted on its side
+//! (`PoseSubscriber::gaps`), and a client that keeps up misses nothing.
+
+use std::time::{Duration, Instant};
+
+use hde_client::PoseSubscriber;
+use hde_integration_tests::{last_json_line, signal, wait_with_timeout, Instance};
+use nix::sys::signal::Signal;
+
+fn rss_kb(pid: i32) -> u64 {
+    std::fs::read_to_string(format!("/proc/{pid}/status"))
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find_map(|l| l.strip_prefix("VmRSS:"))
+                .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+        })
+        .unwrap_or(0)
+}
+
+#[test]
+fn slow_and_stuck_planners_do_not_stall_or_grow_the_pipeline() {
+    let inst = Instance::new("clients", "[source]\nfps = 60.0\n");
+    let mut run = inst.spawn_run(&[]);
+    let client = || {
+        PoseSubscriber::builder()
+            .prefix(&inst.prefix)
+            .iceoryx2_prefix(&inst.iox_prefix)
+            .create()
+            .expect("client")
+    };
+    let mut fast = client();
+    let mut slow = client();
+    let mut stuck = client();
+    // Poses flow.
+    let t0 = Instant::now();
+    while fast.wait_each(Duration::from_millis(50)).unwrap().is_none() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "no first pose");
+    }
+    let _ = slow.latest().unwrap();
+    let (fast_gaps0, slow_gaps0) = (fast.gaps(), slow.gaps());
+    let raycast = inst
+        .wait_pid("raycast", None, Duration::from_secs(5))
+        .expect("raycast");
+    let rss_before = rss_kb(raycast);
+    let (mut fast_n, mut slow_n) = (0u64, 0u64);
+    let start = Instant::now();
+    let mut next_slow = start;
+    while start.elapsed() < Duration::from_secs(4) {
+        if fast.wait_each(Duration::from_millis(5)).unwrap().is_some() {
+            fast_n += 1;
+        }
+        // One read every 600 ms against 60 poses a second: 36 frames per
+        // read, more than its queue of 16.
+        if Instant::now() >= next_slow {
+            next_slow += Duration::from_millis(600);
+            if slow.wait_each(Duration::ZERO).unwrap().is_some() {
+                slow_n += 1;
+            }
+        }
+    }
+    let rss_after = rss_kb(raycast);
+    while fast.wait_each(Duration::from_millis(20)).unwrap().is_some() {
+        fast_n += 1;
+    }
+    let (fast_gaps, slow_gaps) = (fast.gaps() - fast_gaps0, slow.gaps() - slow_gaps0);
+    // The stuck client's queue holds at most its buffer (+ history): the
+    // rest was overwritten, not accumulated.
+    let mut stuck_n = 0;
+    while stuck.wait_each(Duration::ZERO).unwrap().is_some() {
+        stuck_n += 1;
+    }
+    drop((fast, slow, stuck));
+    signal(run.id() as i32, Signal::SIGTERM);
+    assert!(wait_with_timeout(&mut run, Duration::from_secs(20)).success());
+    let s = last_json_line(&mut run);
+    eprintln!(
+        "fast {fast_n} poses ({fast_gaps} gaps), slow {slow_n} read ({slow_gaps} missed), stuck {stuck_n} queued, raycast RSS {rss_before} -> {rss_after} kB, summary {s}"
+    );
+    // The synthetic actor is always in view: the fast reader sees every
+    // frame, no gap, and at about the frame rate (generous bounds).
+    assert!(fast_n >= 150, "only {fast_n} poses in 4 s at 60 fps");
+    assert_eq!(s["dropped"], 0, "{s}");
+    assert_eq!(s["restarts"], 0, "{s}");
+    assert_eq!(fast_gaps, 0, "the fast client missed poses");
+    assert!(slow_n >= 5, "slow client read {slow_n}");
+    assert!(
+        slow_gaps >= 16,
+        "the slow client reports {slow_gaps} missed poses after {slow_n} reads 600 ms apart"
+    );
+    assert!(stuck_n <= 17, "stuck client holds {stuck_n} poses");
+    assert!(
+        rss_after <= rss_before + 1024,
+        "raycast grew from {rss_before} to {rss_after} kB while clients lagged"
+    );
+    inst.assert_clean();
+}
