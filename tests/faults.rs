@@ -181,6 +181,46 @@ fn broken_models_stop_the_run_at_start_up_naming_the_problem() {
 }
 
 #[test]
+fn a_peer_of_another_layout_version_is_refused_by_name_and_version() {
+    use iceoryx2::prelude::*;
+    use iceoryx2::service::attribute::{AttributeKey, AttributeSpecifier, AttributeValue};
+    let inst = Instance::new("layout", "");
+    let node = NodeBuilder::new()
+        .config(&inst.iox_config())
+        .create::<ipc::Service>()
+        .expect("node");
+    // A client built from a future release already created `actor_pose`.
+    let name = format!("{}/actor_pose", inst.prefix);
+    let other = node
+        .service_builder(&ServiceName::new(&name).unwrap())
+        .publish_subscribe::<hde_shm_types::ActorPose>()
+        .create_with_attributes(
+            &AttributeSpecifier::new()
+                .define(
+                    &AttributeKey::new(hde_shm_types::open::LAYOUT_ATTRIBUTE.as_bytes()).unwrap(),
+                    &AttributeValue::new(b"999").unwrap(),
+                )
+                .unwrap(),
+        )
+        .expect("the other peer's service");
+    let out = inst.hde(&["run", "--frames", "10"]).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success(),
+        "the run succeeded against a foreign layout"
+    );
+    assert!(
+        err.contains(&name)
+            && err.contains("layout version 999")
+            && err.contains(&format!("version {}", hde_shm_types::LAYOUT_VERSION)),
+        "{err}"
+    );
+    drop(other);
+    drop(node);
+    inst.assert_clean();
+}
+
+#[test]
 fn an_invalid_config_is_refused_with_the_same_precise_message_everywhere() {
     // (tag, bad TOML, the bad line, the message after "FILE:LINE:")
     let cases = [
