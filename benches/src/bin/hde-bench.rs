@@ -41,7 +41,7 @@ struct Cli {
     #[arg(long, default_value_t = 8.0)]
     search_seconds: f64,
     /// Rates tried by the search, fps.
-    #[arg(long, value_delimiter = ',', default_value = "120,200,300,400,500")]
+    #[arg(long, value_delimiter = ',', default_value = "60,90,120,180,240,300")]
     search: Vec<f64>,
     /// Hops per transport measurement at full rate.
     #[arg(long, default_value_t = 2000)]
