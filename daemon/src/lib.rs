@@ -36,3 +36,4 @@ pub mod stages;
 pub mod status;
 pub mod summary;
 pub mod supervisor;
+pub mod tracker;
