@@ -104,7 +104,9 @@ fn random_sigkills_at_60_fps_are_survived_with_bounded_gaps() {
     let mut client = PoseSubscriber::builder()
         .prefix(&inst.prefix)
         .iceoryx2_prefix(&inst.iox_prefix)
-        .stale_after(Duration::from_millis(100))
+        // Well below the shortest possible gap (back-off 50 ms + restart),
+        // so every gap is seen, even on a fast machine.
+        .stale_after(Duration::from_millis(50))
         .create()
         .expect("client");
 

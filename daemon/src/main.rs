@@ -264,7 +264,13 @@ fn run(args: RunArgs) -> Result<()> {
         infer_args,
         live: !args.quiet,
     })?;
-    println!("{}", serde_json::to_string(&summary)?);
+    // A reader that went away (a closed pipe) must not turn a clean stop
+    // into a panic; the summary is also in the log.
+    use std::io::Write as _;
+    let line = serde_json::to_string(&summary)?;
+    if let Err(e) = writeln!(std::io::stdout(), "{line}") {
+        tracing::warn!(error = %e, summary = %line, "cannot print the summary");
+    }
     Ok(())
 }
 

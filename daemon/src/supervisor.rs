@@ -527,9 +527,16 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
             let p99 = crate::ipc::quantile_of(&mut live_lat, 0.99) as f64 / 1000.0;
             let restarts: u64 = procs.iter().map(|p| p.restarts).sum();
             if opts.live {
-                println!(
+                use std::io::Write as _;
+                // Ignored on a closed stdout: the pipeline keeps running.
+                let _ = writeln!(
+                    std::io::stdout(),
                     "fps {:5.1}  latency p50 {:7.0} us  p99 {:7.0} us  poses {:6}  restarts {}",
-                    fps, p50, p99, rec.poses, restarts
+                    fps,
+                    p50,
+                    p99,
+                    rec.poses,
+                    restarts
                 );
             }
             notify_status(notifier, &watch.status_line(fps, p50, p99, restarts));
