@@ -183,10 +183,12 @@ fn the_unit_passes_systemd_analyze_verify_and_security() {
         .arg("--version")
         .output()
         .is_ok_and(|o| o.status.success());
-    if !have {
-        eprintln!("SKIPPED: systemd-analyze is not installed (tools/ensure-system.sh installs it)");
-        return;
-    }
+    // `make setup` (tools/ensure-system.sh) installs it: missing is a
+    // broken setup, not a reason to skip.
+    assert!(
+        have,
+        "systemd-analyze is not installed: run `make setup` (tools/ensure-system.sh installs systemd)"
+    );
     let dest = temp_root("verify");
     install(&dest, "/usr/local", &[]);
     // verify needs ExecStart's binary to exist: point it at the staged one.
