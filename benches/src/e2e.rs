@@ -17,14 +17,14 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use hde_daemon::config::{self, Config};
-use hde_daemon::crop::{crop_into, BoxLimits, FrameView};
+use hde_daemon::crop::{crop_into, FrameView};
 use hde_daemon::geometry::CameraModel;
 use hde_daemon::ipc;
 use hde_daemon::model::HeadingModel;
 use hde_daemon::stages::{capture, infer, raycast};
 use hde_scene::Scene;
 use hde_shm_types::{
-    monotonic_ns, open, ActorPose, FrameMeta, Heading, PixelBox, ServiceNames, Stage, StageStats,
+    monotonic_ns, open, ActorPose, FrameMeta, Heading, ServiceNames, Stage, StageStats,
     CROP_TENSOR_LEN,
 };
 use serde::Serialize;
@@ -374,20 +374,12 @@ pub fn monolithic(o: &E2eOptions, ort: &Path, model: &Path) -> Result<MonoResult
     let mono = |e: String| E2eError::Mono(e);
     let mut scene = Scene::new(cfg.scene()).map_err(|e| mono(e.to_string()))?;
     let (w, h) = (cfg.synthetic.width as usize, cfg.synthetic.height as usize);
-    let replay: Vec<_> = (0..u64::from(o.prerender.max(1)))
-        .map(|i| {
-            let state = scene.state_at(i);
-            let mut px = vec![0u8; w * h * 3];
-            scene.render(&state, &mut px, w * 3).map(|()| (state, px))
-        })
-        .collect::<Result<_, _>>()
-        .map_err(|e| mono(e.to_string()))?;
+    let replay =
+        capture::render_replay(&mut scene, o.prerender.max(1)).map_err(|e| mono(e.to_string()))?;
+    let class = capture::actor_class(scene.config().actor) as u32;
     let mut heading =
         HeadingModel::load(ort, model, cfg.model.threads).map_err(|e| mono(e.to_string()))?;
-    let limits = BoxLimits {
-        min_box_px: cfg.crop.min_box_px,
-        max_box_frames: cfg.crop.max_box_frames,
-    };
+    let limits = cfg.box_limits();
     let rc: config::Raycast = cfg.raycast.clone();
     let mut frame = vec![0u8; w * h * 3];
     let mut crop = vec![MaybeUninit::<f32>::uninit(); CROP_TENSOR_LEN];
@@ -410,13 +402,7 @@ pub fn monolithic(o: &E2eOptions, ort: &Path, model: &Path) -> Result<MonoResult
             capture_ns: t0,
             ..Default::default()
         };
-        let t = &state.truth;
-        let rect = PixelBox {
-            x0: t.rect.x0 as f32,
-            y0: t.rect.y0 as f32,
-            x1: t.rect.x1 as f32,
-            y1: t.rect.y1 as f32,
-        };
+        let rect = capture::actor_box(&state.truth);
         let view = FrameView {
             data: &frame,
             width: w as u32,
@@ -433,7 +419,7 @@ pub fn monolithic(o: &E2eOptions, ort: &Path, model: &Path) -> Result<MonoResult
                 let hd = Heading {
                     meta,
                     source_box: rect,
-                    class: 0,
+                    class,
                     raw,
                     theta_image,
                     confidence,

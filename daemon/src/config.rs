@@ -486,6 +486,14 @@ impl Config {
         Ok(())
     }
 
+    /// The crop stage's limits on boxes (`[crop]`).
+    pub fn box_limits(&self) -> crate::crop::BoxLimits {
+        crate::crop::BoxLimits {
+            min_box_px: self.crop.min_box_px,
+            max_box_frames: self.crop.max_box_frames,
+        }
+    }
+
     /// The scene configuration of the synthetic source.
     pub fn scene(&self) -> hde_scene::SceneConfig {
         let y = &self.synthetic;

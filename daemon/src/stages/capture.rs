@@ -10,7 +10,7 @@
 
 use std::time::Duration;
 
-use hde_scene::{ActorKind, FrameState, Scene};
+use hde_scene::{ActorKind, FrameState, Scene, Truth};
 use hde_shm_types::open;
 use hde_shm_types::{
     monotonic_ns, ActorClass, CameraPose, Detection, Detections, FrameHeader, FrameMeta,
@@ -33,46 +33,30 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
     let scene_cfg = cfg.scene();
     let (w, h) = (scene_cfg.width as usize, scene_cfg.height as usize);
     let mut scene = Scene::new(scene_cfg)?;
-    let class = match scene.config().actor {
-        ActorKind::Person => ActorClass::Person,
-        ActorKind::Car => ActorClass::Car,
-    };
+    let class = actor_class(scene.config().actor);
 
     let ctx = StageCtx::new(cfg, "capture")?;
     let n = &ctx.names;
     let frames =
         ipc::output_slice::<u8, FrameHeader>(&ctx.node, &n.frames(), &open::FRAMES, w * h * 3)?;
-    // Without it, an external tracker owns `detections`.
-    let detections = if cfg.synthetic.publish_boxes {
-        Some(ipc::output::<Detections, ()>(
-            &ctx.node,
-            &n.detections(),
-            &open::DETECTIONS,
-        )?)
-    } else {
-        None
-    };
-    let poses = if cfg.synthetic.publish_camera_pose {
-        Some(ipc::output::<CameraPose, ()>(
-            &ctx.node,
-            &n.camera_pose(),
-            &open::CAMERA_POSE,
-        )?)
-    } else {
-        None
-    };
+    // Without them, an external tracker owns `detections` and a flight
+    // controller bridge `camera_pose`.
+    let detections = cfg
+        .synthetic
+        .publish_boxes
+        .then(|| ipc::output::<Detections, ()>(&ctx.node, &n.detections(), &open::DETECTIONS))
+        .transpose()?;
+    let poses = cfg
+        .synthetic
+        .publish_camera_pose
+        .then(|| ipc::output::<CameraPose, ()>(&ctx.node, &n.camera_pose(), &open::CAMERA_POSE))
+        .transpose()?;
     let truth = ipc::output::<GroundTruth, ()>(&ctx.node, &n.ground_truth(), &open::GROUND_TRUTH)?;
     let mut stats = StatsReporter::new(&ctx.node, n, Stage::Capture)?;
 
     // Replay set: rendered before Running, so start-up takes longer but
     // every frame then costs one copy.
-    let replay: Vec<(FrameState, Vec<u8>)> = (0..u64::from(cfg.synthetic.prerender))
-        .map(|i| {
-            let state = scene.state_at(i);
-            let mut px = vec![0u8; w * h * 3];
-            scene.render(&state, &mut px, w * 3).map(|()| (state, px))
-        })
-        .collect::<Result<_, _>>()?;
+    let replay = render_replay(&mut scene, cfg.synthetic.prerender)?;
     if !replay.is_empty() {
         info!(frames = replay.len(), "replaying pre-rendered frames");
     }
@@ -149,28 +133,23 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
         frames.notify();
 
         let t = &state.truth;
-        let rect = PixelBox {
-            x0: t.rect.x0 as f32,
-            y0: t.rect.y0 as f32,
-            x1: t.rect.x1 as f32,
-            y1: t.rect.y1 as f32,
-        };
-        let mut det = Detections {
-            meta,
-            ..Default::default()
-        };
-        if t.visible {
-            det.count = 1;
-            det.actor_index = 0;
-            det.actor_track_id = 1;
-            det.boxes[0] = Detection {
-                rect,
-                class: class as u32,
-                score: 1.0,
-                track_id: 1,
-            };
-        }
+        let rect = actor_box(t);
         if let Some(detections) = &detections {
+            let mut det = Detections {
+                meta,
+                ..Default::default()
+            };
+            if t.visible {
+                det.count = 1;
+                det.actor_index = 0;
+                det.actor_track_id = 1;
+                det.boxes[0] = Detection {
+                    rect,
+                    class: class as u32,
+                    score: 1.0,
+                    track_id: 1,
+                };
+            }
             detections
                 .publisher
                 .send_copy(det)
@@ -205,6 +184,43 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
         }
         index += 1;
     }
+}
+
+/// The shared-memory class of a synthetic actor.
+pub fn actor_class(kind: ActorKind) -> ActorClass {
+    match kind {
+        ActorKind::Person => ActorClass::Person,
+        ActorKind::Car => ActorClass::Car,
+    }
+}
+
+/// The actor's true box as published on `detections`.
+pub fn actor_box(t: &Truth) -> PixelBox {
+    PixelBox {
+        x0: t.rect.x0 as f32,
+        y0: t.rect.y0 as f32,
+        x1: t.rect.x1 as f32,
+        y1: t.rect.y1 as f32,
+    }
+}
+
+/// Frames `0..n` of `scene` with their state, rendered once (the replay set
+/// of `synthetic.prerender`).
+pub fn render_replay(
+    scene: &mut Scene,
+    n: u32,
+) -> Result<Vec<(FrameState, Vec<u8>)>, hde_scene::SceneError> {
+    let (w, h) = (
+        scene.config().width as usize,
+        scene.config().height as usize,
+    );
+    (0..u64::from(n))
+        .map(|i| {
+            let state = scene.state_at(i);
+            let mut px = vec![0u8; w * h * 3];
+            scene.render(&state, &mut px, w * 3).map(|()| (state, px))
+        })
+        .collect()
 }
 
 /// The camera pose of a synthetic frame as published on `camera_pose`.

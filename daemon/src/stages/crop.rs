@@ -42,10 +42,7 @@ pub fn run(cfg: &Config) -> Result<StageExit, StageError> {
     let dets_guard = ws.attach_notification(&dets.listener).map_err(ws_err)?;
     let tick = ws.attach_interval(STATS_PERIOD).map_err(ws_err)?;
     super::accept_termination(&ws);
-    let limits = BoxLimits {
-        min_box_px: cfg.crop.min_box_px,
-        max_box_frames: cfg.crop.max_box_frames,
-    };
+    let limits = cfg.box_limits();
     let mut state = CropState {
         held: VecDeque::with_capacity(HELD_FRAMES),
         pending: VecDeque::with_capacity(PENDING_BOXES),
