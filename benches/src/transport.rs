@@ -123,7 +123,7 @@ fn pace(deadline: Instant) {
 /// Measures every transport in `transports` for `hops` hops each, in
 /// `rounds` interleaved rounds (A B C A B C …), so a slow spell of a shared
 /// machine hits all of them alike instead of one; each round starts with
-/// `warmup` unrecorded hops.
+/// `warmup` unrecorded hops. `period` `None` = full rate.
 #[allow(clippy::too_many_arguments)]
 pub fn measure_interleaved(
     transports: &[Transport],
@@ -137,54 +137,58 @@ pub fn measure_interleaved(
 ) -> Result<Vec<HopResult>, TransportError> {
     let rounds = rounds.clamp(1, hops.max(1));
     let mut samples: Vec<Vec<f64>> = vec![Vec::new(); transports.len()];
-    let mut cpu_us: Vec<f64> = vec![0.0; transports.len()];
+    let mut cpu_ns = vec![0u64; transports.len()];
     for r in 0..rounds {
         let n = hops / rounds + usize::from(r < hops % rounds);
         for (k, &t) in transports.iter().enumerate() {
-            let one = measure(
-                t,
-                label,
-                size,
-                n,
-                warmup,
-                period,
-                &format!("{prefix}r{r}k{k}"),
-            )?;
-            cpu_us[k] += one.cpu_us_per_hop * (n + warmup) as f64;
-            samples[k].extend(one.samples_us);
+            let cpu0 = process_cpu_ns();
+            let lat = hops_of(t, size, n + warmup, period, &format!("{prefix}r{r}k{k}"))?;
+            cpu_ns[k] += process_cpu_ns().saturating_sub(cpu0);
+            samples[k].extend(lat[warmup..].iter().map(|&ns| ns as f64 / 1e3));
         }
     }
+    let sent = (hops + rounds * warmup).max(1) as f64;
     Ok(transports
         .iter()
-        .enumerate()
-        .map(|(k, &t)| HopResult {
+        .zip(samples)
+        .zip(cpu_ns)
+        .map(|((&t, samples_us), cpu)| HopResult {
             transport: t,
             frame: label.to_owned(),
             bytes: size.0 as usize * size.1 as usize * 3,
             period_us: period.map_or(0, |p| p.as_micros() as u64),
-            hops: samples[k].len(),
-            latency_us: Distribution::of(&samples[k]),
-            cpu_us_per_hop: cpu_us[k] / (hops + rounds * warmup) as f64,
-            samples_us: std::mem::take(&mut samples[k]),
+            hops: samples_us.len(),
+            latency_us: Distribution::of(&samples_us),
+            cpu_us_per_hop: cpu as f64 / 1e3 / sent,
+            samples_us,
         })
         .collect())
 }
 
-/// Measures `hops` hops of a `width × height` RGB frame after `warmup`
-/// unrecorded ones. `period` `None` = full rate.
+/// Measures `hops` hops of one transport after `warmup` unrecorded ones.
 pub fn measure(
     transport: Transport,
     label: &str,
-    (width, height): (u32, u32),
+    size: (u32, u32),
     hops: usize,
     warmup: usize,
     period: Option<Duration>,
     prefix: &str,
 ) -> Result<HopResult, TransportError> {
+    let mut r = measure_interleaved(&[transport], label, size, hops, warmup, period, prefix, 1)?;
+    r.pop().ok_or(TransportError::Thread("producer"))
+}
+
+/// `total` hops of `transport`; latencies in ns.
+fn hops_of(
+    transport: Transport,
+    (width, height): (u32, u32),
+    total: usize,
+    period: Option<Duration>,
+    prefix: &str,
+) -> Result<Vec<u64>, TransportError> {
     let bytes = width as usize * height as usize * 3;
-    let total = hops + warmup;
-    let cpu0 = process_cpu_ns();
-    let lat = match transport {
+    Ok(match transport {
         Transport::Iceoryx2 => {
             let lat = iceoryx2_hops((width, height), total, period, prefix);
             crate::measure::remove_domain(&config(prefix).instance.iceoryx2_prefix);
@@ -192,18 +196,6 @@ pub fn measure(
         }
         Transport::Socket => socket_hops(bytes, total, period)?,
         Transport::Memcpy => memcpy_hops(bytes, total, period),
-    };
-    let cpu = process_cpu_ns().saturating_sub(cpu0);
-    let measured: Vec<f64> = lat[warmup..].iter().map(|&ns| ns as f64 / 1e3).collect();
-    Ok(HopResult {
-        transport,
-        frame: label.to_owned(),
-        bytes,
-        period_us: period.map_or(0, |p| p.as_micros() as u64),
-        hops,
-        latency_us: Distribution::of(&measured),
-        cpu_us_per_hop: cpu as f64 / 1e3 / total as f64,
-        samples_us: measured,
     })
 }
 
