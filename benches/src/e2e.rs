@@ -346,7 +346,7 @@ type NamedResident = (String, Resident);
 fn cpu_sample(sup_pid: u32) -> Vec<CpuSample> {
     process_list(sup_pid)
         .into_iter()
-        .filter_map(|(n, pid)| measure::proc_cpu_seconds(pid).map(|c| (n, pid, c)))
+        .filter_map(|(n, pid)| measure::cpu_seconds(pid).map(|c| (n, pid, c)))
         .collect()
 }
 

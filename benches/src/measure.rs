@@ -1,5 +1,5 @@
-//! Measuring helpers: latency distributions, CPU time, and per-process
-//! resources from `/proc`.
+//! Measuring helpers: latency distributions, CPU time, per-process
+//! resources (`hde_daemon::procfs`), shared memory of an instance.
 
 use std::path::Path;
 
@@ -64,58 +64,7 @@ pub fn process_cpu_ns() -> u64 {
     ts.tv_sec as u64 * 1_000_000_000 + ts.tv_nsec as u64
 }
 
-/// Clock ticks per second of `/proc/<pid>/stat` times.
-fn ticks_per_second() -> f64 {
-    // SAFETY: sysconf has no preconditions.
-    let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
-    if t > 0 {
-        t as f64
-    } else {
-        100.0
-    }
-}
-
-/// User + system CPU seconds of process `pid` so far.
-pub fn proc_cpu_seconds(pid: u32) -> Option<f64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // Fields after the parenthesised command name (which may hold spaces).
-    let rest = &stat[stat.rfind(')')? + 2..];
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    // utime and stime are fields 14 and 15 of the full line: 11 and 12 here.
-    let utime: f64 = f.get(11)?.parse().ok()?;
-    let stime: f64 = f.get(12)?.parse().ok()?;
-    Some((utime + stime) / ticks_per_second())
-}
-
-/// Resident memory of a process, bytes (from `/proc/<pid>/status`).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
-pub struct Resident {
-    /// VmRSS: everything resident.
-    pub total: u64,
-    /// RssAnon: the process's own heap and stacks.
-    pub anon: u64,
-    /// RssFile: mapped files (binary, libraries, the model).
-    pub file: u64,
-    /// RssShmem: shared memory pages it has touched (iceoryx2 segments).
-    pub shmem: u64,
-}
-
-/// Resident memory of `pid`.
-pub fn resident(pid: u32) -> Option<Resident> {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let kb = |key: &str| -> u64 {
-        s.lines()
-            .find_map(|l| l.strip_prefix(key))
-            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<u64>().ok())
-            .map_or(0, |k| k * 1024)
-    };
-    Some(Resident {
-        total: kb("VmRSS:"),
-        anon: kb("RssAnon:"),
-        file: kb("RssFile:"),
-        shmem: kb("RssShmem:"),
-    })
-}
+pub use hde_daemon::procfs::{children, cpu_seconds, fd_count, resident, Resident};
 
 /// Shared memory of an iceoryx2 domain: files in `/dev/shm` whose names
 /// start with `iceoryx2_prefix`, as (apparent bytes, allocated bytes).
@@ -164,42 +113,6 @@ pub fn stop_with_parent(cmd: &mut std::process::Command) {
             Ok(())
         });
     }
-}
-
-/// Children of `pid` with their command lines (from `/proc/*/stat`).
-pub fn children(pid: u32) -> Vec<(u32, String)> {
-    let Ok(rd) = std::fs::read_dir("/proc") else {
-        return Vec::new();
-    };
-    let mut out = Vec::new();
-    for e in rd.flatten() {
-        let Ok(child) = e.file_name().to_string_lossy().parse::<u32>() else {
-            continue;
-        };
-        let Ok(stat) = std::fs::read_to_string(format!("/proc/{child}/stat")) else {
-            continue;
-        };
-        let Some(close) = stat.rfind(')') else {
-            continue;
-        };
-        let ppid = stat[close + 2..]
-            .split_whitespace()
-            .nth(1)
-            .and_then(|p| p.parse::<u32>().ok());
-        if ppid == Some(pid) {
-            let cmd = std::fs::read(format!("/proc/{child}/cmdline"))
-                .map(|b| {
-                    b.split(|&c| c == 0)
-                        .map(|a| String::from_utf8_lossy(a).into_owned())
-                        .collect::<Vec<_>>()
-                        .join(" ")
-                })
-                .unwrap_or_default();
-            out.push((child, cmd.trim().to_owned()));
-        }
-    }
-    out.sort();
-    out
 }
 
 /// The machine, for reports: CPU model, cores, load average, kernel.
@@ -255,14 +168,10 @@ mod tests {
     }
 
     #[test]
-    fn own_process_is_visible_in_proc() {
-        let me = std::process::id();
+    fn own_cpu_clock_moves() {
+        let t0 = process_cpu_ns();
         let burn: u64 = (0..5_000_000u64).map(std::hint::black_box).sum();
-        assert!(burn > 0);
-        assert!(proc_cpu_seconds(me).is_some());
-        let r = resident(me).unwrap();
-        assert!(r.total > 0 && r.anon > 0 && r.total >= r.anon);
-        assert!(process_cpu_ns() > 0);
+        assert!(burn > 0 && process_cpu_ns() > t0);
     }
 
     #[test]

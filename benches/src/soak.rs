@@ -100,10 +100,6 @@ pub fn slope(points: &[(f64, f64)]) -> f64 {
     }
 }
 
-fn fd_count(pid: u32) -> u64 {
-    std::fs::read_dir(format!("/proc/{pid}/fd")).map_or(0, |rd| rd.count() as u64)
-}
-
 struct Stop(Child);
 
 impl Drop for Stop {
@@ -185,7 +181,7 @@ fn soak(
                     rss += r.total;
                     anon += r.anon;
                 }
-                fds += fd_count(pid);
+                fds += measure::fd_count(pid).unwrap_or(0);
             }
             let (shm, shm_alloc) = measure::shm_usage(&cfg.instance.iceoryx2_prefix);
             let s = SoakSample {

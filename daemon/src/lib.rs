@@ -31,6 +31,7 @@ pub mod ipc;
 pub mod model;
 pub mod notify;
 pub mod paths;
+pub mod procfs;
 pub mod source;
 pub mod stages;
 pub mod status;

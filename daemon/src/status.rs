@@ -18,6 +18,7 @@ use serde::Serialize;
 
 use crate::config::Config;
 use crate::ipc::{self, Input, IpcError, Svc};
+use crate::procfs;
 use crate::supervisor::START_ORDER;
 
 /// The pipeline cannot be looked at.
@@ -125,36 +126,6 @@ struct CpuSample {
     at: Instant,
 }
 
-/// Reads `utime + stime` of `pid` from `/proc/<pid>/stat`.
-pub fn cpu_ticks(pid: u32) -> Option<u64> {
-    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
-    // "pid (comm) state ppid …": comm may hold spaces; fields after ')'
-    // start with state (field 3), utime is field 14, stime field 15.
-    let (_, rest) = stat.rsplit_once(')')?;
-    let f: Vec<&str> = rest.split_whitespace().collect();
-    let utime: u64 = f.get(11)?.parse().ok()?;
-    let stime: u64 = f.get(12)?.parse().ok()?;
-    Some(utime + stime)
-}
-
-/// Resident memory of `pid` from `/proc/<pid>/status` (`VmRSS`), bytes.
-pub fn rss_bytes(pid: u32) -> Option<u64> {
-    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmRSS:"))?;
-    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb * 1024)
-}
-
-fn clock_ticks_per_second() -> f64 {
-    // SAFETY: sysconf only reads a constant of the running system.
-    let t = unsafe { libc::sysconf(libc::_SC_CLK_TCK) };
-    if t > 0 {
-        t as f64
-    } else {
-        100.0
-    }
-}
-
 /// The newest reports of one stage's newest process, oldest first.
 #[derive(Debug, Clone)]
 struct StageBook {
@@ -204,7 +175,7 @@ impl Book {
     fn add(&mut self, s: StageStats) {
         let now = Instant::now();
         self.cpu.entry(s.pid).or_insert_with(|| CpuSample {
-            ticks: cpu_ticks(s.pid).unwrap_or(0),
+            ticks: procfs::cpu_ticks(s.pid).unwrap_or(0),
             at: now,
         });
         match self.stages.get_mut(&s.stage) {
@@ -327,7 +298,7 @@ impl Monitor {
             poses,
             book: Book::default(),
             cpu_percent: HashMap::new(),
-            ticks_per_s: clock_ticks_per_second(),
+            ticks_per_s: procfs::ticks_per_second(),
             max_pose_age,
             _node: node,
         })
@@ -373,7 +344,7 @@ impl Monitor {
         let now = Instant::now();
         let pids: Vec<u32> = self.book.stages.values().map(|b| b.latest.pid).collect();
         for pid in pids {
-            let Some(ticks) = cpu_ticks(pid) else {
+            let Some(ticks) = procfs::cpu_ticks(pid) else {
                 self.cpu_percent.remove(&pid);
                 continue;
             };
@@ -454,7 +425,7 @@ impl Monitor {
                 skipped: s.skipped,
                 restarts: s.restarts,
                 cpu_percent: self.cpu_percent.get(&s.pid).copied(),
-                rss_bytes: rss_bytes(s.pid),
+                rss_bytes: procfs::resident(s.pid).map(|r| r.total),
                 report_age_ms: Some(round(age.as_secs_f64() * 1000.0, 1)),
             });
         }
@@ -620,23 +591,6 @@ pub fn render(v: &StatusView) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn reads_this_process_cpu_and_memory_from_proc() {
-        let me = std::process::id();
-        let t0 = cpu_ticks(me).expect("own /proc/<pid>/stat");
-        // Burn a little CPU so the counter moves.
-        let mut x = 0u64;
-        let start = Instant::now();
-        while start.elapsed() < Duration::from_millis(100) {
-            x = x.wrapping_mul(6364136223846793005).wrapping_add(1);
-        }
-        std::hint::black_box(x);
-        assert!(cpu_ticks(me).unwrap() >= t0);
-        let rss = rss_bytes(me).expect("own VmRSS");
-        assert!(rss > 1 << 20, "rss {rss}");
-        assert_eq!(cpu_ticks(u32::MAX), None);
-    }
 
     #[test]
     fn a_view_renders_every_stage_and_problem() {
