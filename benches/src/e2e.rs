@@ -13,40 +13,41 @@
 use std::collections::BTreeMap;
 use std::mem::MaybeUninit;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use hde_daemon::config::{self, Config};
 use hde_daemon::crop::{crop_into, FrameView};
 use hde_daemon::geometry::CameraModel;
-use hde_daemon::ipc;
 use hde_daemon::model::HeadingModel;
 use hde_daemon::stages::{capture, infer, raycast};
 use hde_scene::Scene;
-use hde_shm_types::{
-    monotonic_ns, open, ActorPose, FrameMeta, Heading, ServiceNames, Stage, StageStats,
-    CROP_TENSOR_LEN,
-};
+use hde_shm_types::{monotonic_ns, FrameMeta, Heading, Stage, CROP_TENSOR_LEN};
 use serde::Serialize;
 
 use crate::measure::{self, Distribution, Resident};
+use crate::pipeline::{self, Pipeline, PipelineError};
 
 /// An end-to-end benchmark failed.
 #[derive(Debug, thiserror::Error)]
 pub enum E2eError {
-    /// Starting or talking to `hde run`.
-    #[error("hde run: {0}")]
-    Run(String),
-    /// iceoryx2.
-    #[error("iceoryx2: {0}")]
-    Iceoryx(String),
+    /// Starting, watching or stopping `hde run`.
+    #[error(transparent)]
+    Pipeline(#[from] PipelineError),
+    /// The run did not finish in time.
+    #[error("hde run did not finish {frames} frames within {seconds:.0} s")]
+    Timeout {
+        /// Frames asked for.
+        frames: u64,
+        /// The limit.
+        seconds: f64,
+    },
     /// The in-process baseline.
     #[error("monolithic baseline: {0}")]
     Mono(String),
 }
 
 fn iox<E: std::fmt::Debug>(e: E) -> E2eError {
-    E2eError::Iceoryx(format!("{e:?}"))
+    PipelineError::Iceoryx(format!("{e:?}")).into()
 }
 
 /// What to run.
@@ -133,87 +134,47 @@ const SEGMENTS: [(&str, Stage, Option<Stage>); 4] = [
 ];
 
 fn instance_config(o: &E2eOptions) -> Config {
-    let mut cfg = Config::default();
-    cfg.instance.prefix = o.prefix.clone();
-    cfg.instance.iceoryx2_prefix = format!("{}_", o.prefix);
-    cfg.source.fps = o.fps;
-    cfg.synthetic.prerender = o.prerender;
-    cfg
+    pipeline::instance_config(&o.prefix, o.fps, o.prerender)
 }
 
 /// Runs `hde run` for `o.seconds` and measures it.
 pub fn pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
-    let r = run_pipeline(o);
-    measure::remove_domain(&instance_config(o).instance.iceoryx2_prefix);
-    r
-}
-
-fn run_pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
-    let cfg = instance_config(o);
     let frames = (o.fps * o.seconds).round() as u64;
-    let dir = std::env::temp_dir().join(format!("{}-e2e", o.prefix));
-    std::fs::create_dir_all(&dir).map_err(|e| E2eError::Run(e.to_string()))?;
-    let cfg_path = dir.join("hde.toml");
-    std::fs::write(&cfg_path, cfg.to_toml()).map_err(|e| E2eError::Run(e.to_string()))?;
-
-    let node = ipc::node(&cfg, "bench").map_err(iox)?;
-    let names = ServiceNames::new(&o.prefix).map_err(iox)?;
-    let poses =
-        ipc::input::<ActorPose, ()>(&node, &names.actor_pose(), &open::ACTOR_POSE).map_err(iox)?;
-    let stats = ipc::input::<StageStats, ()>(&node, &names.stats(), &open::STATS).map_err(iox)?;
-
-    let mut cmd = Command::new(&o.hde);
-    measure::stop_with_parent(&mut cmd);
-    cmd.arg("run")
-        .arg("--config")
-        .arg(&cfg_path)
-        .arg("--frames")
-        .arg(frames.to_string())
-        .arg("--quiet")
-        .env("HDE_LOG", "error")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit());
+    let mut args: Vec<std::ffi::OsString> = vec!["--frames".into(), frames.to_string().into()];
     if let Some(m) = &o.model {
-        cmd.arg("--model").arg(m);
+        args.extend(["--model".into(), m.into()]);
     }
     if let Some(l) = &o.ort {
-        cmd.arg("--ort-lib").arg(l);
+        args.extend(["--ort-lib".into(), l.into()]);
     }
-    let mut child = cmd.spawn().map_err(|e| E2eError::Run(e.to_string()))?;
-    let sup_pid = child.id();
-
+    let mut run = Pipeline::start(&o.hde, instance_config(o), &args, "error")?;
     let mut lat = Vec::new();
     let mut seg: Vec<Vec<f64>> = vec![Vec::new(); SEGMENTS.len()];
     let mut received = 0u64;
-    let mut work: BTreeMap<u32, (u32, f64)> = BTreeMap::new();
+    // Each stage's newest median work time, µs.
+    let mut work: BTreeMap<u32, f64> = BTreeMap::new();
     let mut first_capture: Option<u64> = None;
     let mut last_capture = 0u64;
     // CPU window: from the end of the warm-up to the last second.
     let mut cpu_start: Option<(Instant, Vec<CpuSample>)> = None;
     let mut cpu_end: Option<(Instant, Vec<CpuSample>, Vec<NamedResident>)> = None;
     let mut shm = (0, 0);
-    let t0 = Instant::now();
-    let deadline = t0 + Duration::from_secs_f64(o.seconds * 3.0 + 60.0);
-    let mut exited = None;
-    let status = loop {
-        // One more pass after the supervisor exited: the last poses are
+    let limit_s = o.seconds * 3.0 + 60.0;
+    let deadline = Instant::now() + Duration::from_secs_f64(limit_s);
+    let mut exited = false;
+    loop {
+        exited = exited || run.exited()?.is_some();
+        let (poses, stats) = (&run.ports().poses, &run.ports().stats);
+        // After the supervisor exited, one more pass: the last poses are
         // still queued for this subscriber.
-        if let Some(st) = exited {
-            if poses.sub.has_samples().unwrap_or(false) {
-                // fall through to the receive loop below
-            } else {
-                break st;
-            }
-        } else if let Some(st) = child.try_wait().map_err(|e| E2eError::Run(e.to_string()))? {
-            exited = Some(st);
-            continue;
+        if exited && !poses.sub.has_samples().unwrap_or(false) {
+            break;
         }
         if Instant::now() > deadline {
-            let _ = child.kill();
-            return Err(E2eError::Run(format!(
-                "did not finish {frames} frames within {:.0} s",
-                o.seconds * 3.0 + 60.0
-            )));
+            return Err(E2eError::Timeout {
+                frames,
+                seconds: limit_s,
+            });
         }
         let _ = poses.listener.timed_wait(|_| {}, Duration::from_millis(50));
         while let Some(s) = poses.sub.receive().map_err(iox)? {
@@ -236,38 +197,25 @@ fn run_pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
         }
         while let Some(s) = stats.sub.receive().map_err(iox)? {
             let st = *s.payload();
-            work.insert(st.stage, (st.pid, st.work_p50_ns as f64 / 1e3));
+            work.insert(st.stage, st.work_p50_ns as f64 / 1e3);
         }
         let elapsed = first_capture.map(|f| monotonic_ns().saturating_sub(f) as f64 / 1e9);
         if let Some(e) = elapsed {
             if cpu_start.is_none() && e >= o.warmup_s {
-                cpu_start = Some((Instant::now(), cpu_sample(sup_pid)));
+                cpu_start = Some((Instant::now(), cpu_sample(&run)));
             }
             if cpu_end.is_none() && e >= o.seconds - 1.0 && cpu_start.is_some() {
-                let procs = process_list(sup_pid);
-                let rss = procs
+                let rss = run
+                    .processes()
                     .iter()
                     .filter_map(|(n, pid)| measure::resident(*pid).map(|r| (n.clone(), r)))
                     .collect();
-                cpu_end = Some((Instant::now(), cpu_sample(sup_pid), rss));
-                shm = measure::shm_usage(&cfg.instance.iceoryx2_prefix);
+                cpu_end = Some((Instant::now(), cpu_sample(&run), rss));
+                shm = measure::shm_usage(&run.cfg.instance.iceoryx2_prefix);
             }
         }
-    };
-    let mut out = String::new();
-    if let Some(mut so) = child.stdout.take() {
-        use std::io::Read;
-        let _ = so.read_to_string(&mut out);
     }
-    let _ = std::fs::remove_dir_all(&dir);
-    if !status.success() {
-        return Err(E2eError::Run(format!("exited with {status}")));
-    }
-    let summary: serde_json::Value = out
-        .lines()
-        .rev()
-        .find_map(|l| serde_json::from_str(l).ok())
-        .ok_or_else(|| E2eError::Run(format!("no summary JSON in its output: {out:?}")))?;
+    let summary = run.finish()?;
     let num = |k: &str| summary.get(k).and_then(|v| v.as_u64()).unwrap_or(0);
 
     let mut processes = Vec::new();
@@ -297,7 +245,7 @@ fn run_pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
                 name: (*name).to_owned(),
                 p50_us: d.p50,
                 p99_us: d.p99,
-                work_p50_us: to.and_then(|t| work.get(&(t as u32)).map(|w| w.1)),
+                work_p50_us: to.and_then(|t| work.get(&(t as u32)).copied()),
             }
         })
         .collect();
@@ -323,28 +271,13 @@ fn run_pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
     })
 }
 
-/// The supervisor and its stage children as (name, pid).
-fn process_list(sup_pid: u32) -> Vec<(String, u32)> {
-    let mut v = vec![("supervisor".to_owned(), sup_pid)];
-    for (pid, cmd) in measure::children(sup_pid) {
-        let name = cmd
-            .split_whitespace()
-            .skip_while(|a| *a != "stage")
-            .nth(1)
-            .unwrap_or("child")
-            .to_owned();
-        v.push((name, pid));
-    }
-    v
-}
-
 /// (process name, pid, CPU seconds so far).
 type CpuSample = (String, u32, f64);
 /// (process name, its resident memory).
 type NamedResident = (String, Resident);
 
-fn cpu_sample(sup_pid: u32) -> Vec<CpuSample> {
-    process_list(sup_pid)
+fn cpu_sample(run: &Pipeline) -> Vec<CpuSample> {
+    run.processes()
         .into_iter()
         .filter_map(|(n, pid)| measure::cpu_seconds(pid).map(|c| (n, pid, c)))
         .collect()

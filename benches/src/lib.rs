@@ -20,6 +20,7 @@ pub mod baseline;
 pub mod e2e;
 pub mod inference;
 pub mod measure;
+pub mod pipeline;
 pub mod report;
 pub mod soak;
 pub mod transport;

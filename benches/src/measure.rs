@@ -115,6 +115,36 @@ pub fn stop_with_parent(cmd: &mut std::process::Command) {
     }
 }
 
+/// The `hde` binary beside the running harness (`target/release/`), or
+/// `explicit` if given.
+pub fn hde_binary(explicit: Option<&Path>) -> Result<std::path::PathBuf, String> {
+    if let Some(p) = explicit {
+        return Ok(p.to_owned());
+    }
+    let exe = std::env::current_exe().map_err(|e| format!("cannot locate this harness: {e}"))?;
+    let p = exe.with_file_name("hde");
+    if p.is_file() {
+        Ok(p)
+    } else {
+        Err(format!(
+            "{} not found: build it first (`make build`) or pass --hde",
+            p.display()
+        ))
+    }
+}
+
+/// The current UTC date and time, for reports (from `date`, which every
+/// machine of this kind has).
+pub fn utc_date() -> String {
+    std::process::Command::new("date")
+        .args(["-u", "+%Y-%m-%d %H:%M UTC"])
+        .output()
+        .ok()
+        .and_then(|o| String::from_utf8(o.stdout).ok())
+        .map(|s| s.trim().to_owned())
+        .unwrap_or_default()
+}
+
 /// The machine, for reports: CPU model, cores, load average, kernel.
 #[derive(Debug, Clone, Serialize)]
 pub struct Machine {

@@ -5,15 +5,12 @@
 
 use std::fmt::Write as _;
 use std::path::PathBuf;
-use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use hde_daemon::config::Config;
-use hde_daemon::ipc;
-use hde_shm_types::{open, ActorPose, ServiceNames};
 use serde::Serialize;
 
 use crate::measure;
+use crate::pipeline::{self, Pipeline, PipelineError};
 
 /// What to run.
 #[derive(Debug, Clone)]
@@ -72,17 +69,6 @@ pub struct SoakResult {
     pub summary: serde_json::Value,
 }
 
-/// A soak failed.
-#[derive(Debug, thiserror::Error)]
-pub enum SoakError {
-    /// Starting, stopping or reading `hde run`.
-    #[error("hde run: {0}")]
-    Run(String),
-    /// iceoryx2.
-    #[error("iceoryx2: {0}")]
-    Iceoryx(String),
-}
-
 /// Least-squares slope of `y` over `x` (0 with fewer than two points).
 pub fn slope(points: &[(f64, f64)]) -> f64 {
     let n = points.len() as f64;
@@ -100,71 +86,22 @@ pub fn slope(points: &[(f64, f64)]) -> f64 {
     }
 }
 
-struct Stop(Child);
-
-impl Drop for Stop {
-    fn drop(&mut self) {
-        // Only reached on an error path: do not leave a pipeline running.
-        if matches!(self.0.try_wait(), Ok(None)) {
-            let _ = self.0.kill();
-            let _ = self.0.wait();
-        }
-    }
-}
-
 /// Runs the soak.
 pub fn run(
     o: &SoakOptions,
     mut progress: impl FnMut(&SoakSample),
-) -> Result<SoakResult, SoakError> {
-    let mut cfg = Config::default();
-    cfg.instance.prefix = o.prefix.clone();
-    cfg.instance.iceoryx2_prefix = format!("{}_", o.prefix);
-    cfg.source.fps = o.fps;
-    cfg.synthetic.prerender = o.prerender;
-    let dir = std::env::temp_dir().join(format!("{}-soak", o.prefix));
-    std::fs::create_dir_all(&dir).map_err(|e| SoakError::Run(e.to_string()))?;
-    let path = dir.join("hde.toml");
-    std::fs::write(&path, cfg.to_toml()).map_err(|e| SoakError::Run(e.to_string()))?;
-    let result = soak(o, &cfg, &path, &mut progress);
-    let _ = std::fs::remove_dir_all(&dir);
-    measure::remove_domain(&cfg.instance.iceoryx2_prefix);
-    result
-}
-
-fn soak(
-    o: &SoakOptions,
-    cfg: &Config,
-    path: &std::path::Path,
-    progress: &mut impl FnMut(&SoakSample),
-) -> Result<SoakResult, SoakError> {
-    let iox = |e: &dyn std::fmt::Debug| SoakError::Iceoryx(format!("{e:?}"));
-    let node = ipc::node(cfg, "soak").map_err(|e| iox(&e))?;
-    let names = ServiceNames::new(&o.prefix).map_err(|e| iox(&e))?;
-    let poses = ipc::input::<ActorPose, ()>(&node, &names.actor_pose(), &open::ACTOR_POSE)
-        .map_err(|e| iox(&e))?;
-    let mut cmd = Command::new(&o.hde);
-    crate::measure::stop_with_parent(&mut cmd);
-    let child = cmd
-        .arg("run")
-        .arg("--config")
-        .arg(path)
-        .arg("--quiet")
-        .env("HDE_LOG", "warn")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .map_err(|e| SoakError::Run(e.to_string()))?;
-    let mut child = Stop(child);
-    let sup = child.0.id();
+) -> Result<SoakResult, PipelineError> {
+    let cfg = pipeline::instance_config(&o.prefix, o.fps, o.prerender);
+    let mut run = Pipeline::start::<&str>(&o.hde, cfg, &[], "warn")?;
     let t0 = Instant::now();
     let mut next = t0;
     let mut received = 0u64;
     let mut samples = Vec::new();
     while t0.elapsed() < o.duration + Duration::from_millis(10) {
-        if let Ok(Some(st)) = child.0.try_wait() {
-            return Err(SoakError::Run(format!("exited early with {st}")));
+        if let Some(st) = run.exited()? {
+            return Err(PipelineError::Run(format!("exited early with {st}")));
         }
+        let poses = &run.ports().poses;
         let _ = poses
             .listener
             .timed_wait(|_| {}, Duration::from_millis(100));
@@ -173,17 +110,15 @@ fn soak(
         }
         if Instant::now() >= next {
             next += o.interval;
-            let mut pids = vec![sup];
-            pids.extend(measure::children(sup).into_iter().map(|(p, _)| p));
             let (mut rss, mut anon, mut fds) = (0, 0, 0);
-            for pid in pids {
+            for (_, pid) in run.processes() {
                 if let Some(r) = measure::resident(pid) {
                     rss += r.total;
                     anon += r.anon;
                 }
                 fds += measure::fd_count(pid).unwrap_or(0);
             }
-            let (shm, shm_alloc) = measure::shm_usage(&cfg.instance.iceoryx2_prefix);
+            let (shm, shm_alloc) = measure::shm_usage(&run.cfg.instance.iceoryx2_prefix);
             let s = SoakSample {
                 t_s: t0.elapsed().as_secs_f64(),
                 rss_bytes: rss,
@@ -197,25 +132,8 @@ fn soak(
             samples.push(s);
         }
     }
-    nix::sys::signal::kill(
-        nix::unistd::Pid::from_raw(sup as i32),
-        nix::sys::signal::Signal::SIGTERM,
-    )
-    .map_err(|e| SoakError::Run(e.to_string()))?;
-    let status = child.0.wait().map_err(|e| SoakError::Run(e.to_string()))?;
-    let mut out = String::new();
-    if let Some(mut so) = child.0.stdout.take() {
-        use std::io::Read;
-        let _ = so.read_to_string(&mut out);
-    }
-    if !status.success() {
-        return Err(SoakError::Run(format!("stopped with {status}")));
-    }
-    let summary = out
-        .lines()
-        .rev()
-        .find_map(|l| serde_json::from_str(l).ok())
-        .unwrap_or(serde_json::Value::Null);
+    run.terminate()?;
+    let summary = run.finish()?;
     // Start-up and the first cycles through the shared-memory pools fill
     // pages once; growth is judged after a warm-up of a quarter of the run
     // (at most 5 minutes).

@@ -57,27 +57,9 @@ struct Cli {
     keep_going: bool,
 }
 
-fn sibling(name: &str) -> Result<PathBuf> {
-    let exe = std::env::current_exe().context("locating hde-bench")?;
-    let p = exe
-        .parent()
-        .map(|d| d.join(name))
-        .context("hde-bench has no parent folder")?;
-    if !p.is_file() {
-        bail!(
-            "{} not found: build it first (`make build`) or pass --hde",
-            p.display()
-        );
-    }
-    Ok(p)
-}
-
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    let hde = match &cli.hde {
-        Some(p) => p.clone(),
-        None => sibling("hde")?,
-    };
+    let hde = measure::hde_binary(cli.hde.as_deref()).map_err(anyhow::Error::msg)?;
     let ort = hde_daemon::paths::ort_library(cli.ort_lib.as_deref(), "")
         .context("ONNX Runtime library (run `make setup`)")?;
     let model =
@@ -204,7 +186,7 @@ fn main() -> Result<()> {
 
     let results = Results {
         machine,
-        date: utc_date(),
+        date: measure::utc_date(),
         transport,
         inference: infer,
         pipeline,
@@ -220,16 +202,6 @@ fn main() -> Result<()> {
         bail!("some steps failed: {}", failures.join("; "));
     }
     Ok(())
-}
-
-fn utc_date() -> String {
-    std::process::Command::new("date")
-        .args(["-u", "+%Y-%m-%d %H:%M UTC"])
-        .output()
-        .ok()
-        .and_then(|o| String::from_utf8(o.stdout).ok())
-        .map(|s| s.trim().to_owned())
-        .unwrap_or_default()
 }
 
 fn write(out: &Path, r: &Results, failures: &[String]) -> Result<()> {

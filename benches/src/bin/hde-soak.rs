@@ -36,20 +36,7 @@ struct Cli {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    let hde = match cli.hde {
-        Some(p) => p,
-        None => {
-            let exe = std::env::current_exe().context("locating hde-soak")?;
-            let p = exe.with_file_name("hde");
-            if !p.is_file() {
-                bail!(
-                    "{} not found: build it first (`make build`) or pass --hde",
-                    p.display()
-                );
-            }
-            p
-        }
-    };
+    let hde = measure::hde_binary(cli.hde.as_deref()).map_err(anyhow::Error::msg)?;
     if !(cli.minutes > 0.0 && cli.interval_s > 0.0) {
         bail!("--minutes and --interval-s must be positive");
     }
@@ -74,21 +61,13 @@ fn main() -> Result<()> {
         )
     })
     .context("soak run")?;
-    let date = std::process::Command::new("date")
-        .args(["-u", "+%Y-%m-%d %H:%M UTC"])
-        .output()
-        .ok()
-        .and_then(|o| String::from_utf8(o.stdout).ok())
-        .unwrap_or_default();
+    let date = measure::utc_date();
     let res = cli.out.join("results");
     std::fs::create_dir_all(&res).context("results folder")?;
     std::fs::write(res.join("soak.json"), serde_json::to_string_pretty(&r)?)
         .context("writing soak.json")?;
-    std::fs::write(
-        cli.out.join("SOAK.md"),
-        soak::markdown(&r, &machine, date.trim()),
-    )
-    .context("writing SOAK.md")?;
+    std::fs::write(cli.out.join("SOAK.md"), soak::markdown(&r, &machine, &date))
+        .context("writing SOAK.md")?;
     println!(
         "growth per hour: rss {:+.2} MB, anon {:+.2} MB, fds {:+.2}, shm {:+.2} MB",
         r.rss_per_hour / 1048576.0,
