@@ -421,9 +421,9 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
                 if any {
                     quiet_since = Instant::now();
                 }
-                let accounted =
-                    rec.pose_samples + not_forwarded(&book) >= frames_captured(&book, &rec);
-                if accounted || quiet_since.elapsed() > Duration::from_millis(300) {
+                if unaccounted(&book, &rec) == 0
+                    || quiet_since.elapsed() > Duration::from_millis(300)
+                {
                     break;
                 }
                 std::thread::sleep(Duration::from_millis(5));
@@ -546,7 +546,7 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
         }
         if let Some(t) = finished_at {
             // Drain: every frame accounted for, or the pipeline went quiet.
-            let accounted = rec.pose_samples + not_forwarded(&book) >= frames_captured(&book, &rec);
+            let accounted = unaccounted(&book, &rec) == 0;
             let quiet = last_pose_at.elapsed() > Duration::from_millis(500)
                 && t.elapsed() > Duration::from_millis(500);
             if accounted || quiet || t.elapsed() > Duration::from_secs(5) {
@@ -571,7 +571,7 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
     }
     let frames = frames_captured(&book, &rec);
     let restarts = procs.iter().map(|p| p.restarts).sum();
-    let dropped = frames.saturating_sub(rec.pose_samples + not_forwarded(&book));
+    let dropped = unaccounted(&book, &rec);
     Ok(rec.summary(frames, restarts, dropped))
 }
 
