@@ -318,10 +318,50 @@ impl Detections {
 
     /// The chosen actor's box, if `actor_index` points at a valid entry.
     pub fn actor(&self) -> Option<&Detection> {
-        usize::try_from(self.actor_index)
-            .ok()
-            .and_then(|i| self.valid().get(i))
+        self.chosen().ok().flatten()
     }
+
+    /// The chosen actor checked against the rest of the sample: `Ok(None)`
+    /// when no actor is chosen (`actor_index` < 0), an error when the index
+    /// points past the boxes or the box's track is not `actor_track_id`
+    /// (0 = not checked).
+    pub fn chosen(&self) -> Result<Option<&Detection>, ActorError> {
+        let Ok(i) = usize::try_from(self.actor_index) else {
+            return Ok(None);
+        };
+        let a = self.valid().get(i).ok_or(ActorError::IndexPastBoxes {
+            index: self.actor_index,
+            count: self.count,
+        })?;
+        if self.actor_track_id != 0 && a.track_id != self.actor_track_id {
+            return Err(ActorError::TrackMismatch {
+                actor_track_id: self.actor_track_id,
+                box_track_id: a.track_id,
+            });
+        }
+        Ok(Some(a))
+    }
+}
+
+/// A box set whose chosen actor cannot be used.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ActorError {
+    /// `actor_index` is beyond the valid boxes.
+    #[error("actor index {index} points past the boxes (count {count})")]
+    IndexPastBoxes {
+        /// The index.
+        index: i32,
+        /// The claimed count.
+        count: u32,
+    },
+    /// The chosen box belongs to another track than `actor_track_id`.
+    #[error("the actor's box belongs to another track ({box_track_id}, not {actor_track_id})")]
+    TrackMismatch {
+        /// The actor's track id in the header.
+        actor_track_id: u64,
+        /// The chosen box's track id.
+        box_track_id: u64,
+    },
 }
 
 /// Pinhole intrinsics with OpenCV's radial-tangential distortion
@@ -628,11 +668,26 @@ mod tests {
         };
         assert_eq!(d.valid().len(), MAX_DETECTIONS);
         assert!(d.actor().is_none());
+        assert_eq!(
+            d.chosen(),
+            Err(ActorError::IndexPastBoxes {
+                index: 40,
+                count: 1000
+            })
+        );
         d.count = 2;
         d.actor_index = 1;
         assert!(d.actor().is_some());
+        d.actor_track_id = 9;
+        assert_eq!(
+            d.chosen(),
+            Err(ActorError::TrackMismatch {
+                actor_track_id: 9,
+                box_track_id: 0
+            })
+        );
         d.actor_index = -5;
-        assert!(d.actor().is_none());
+        assert_eq!(d.chosen(), Ok(None));
     }
 
     #[test]

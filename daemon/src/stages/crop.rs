@@ -122,33 +122,19 @@ impl CropState {
         let held_full = self.held.len() == HELD_FRAMES;
         let mut keep = VecDeque::with_capacity(self.pending.len());
         while let Some(d) = self.pending.pop_front() {
-            let Some(actor) = d.actor().copied() else {
-                if d.actor_index >= 0 {
-                    warn!(
-                        seq = d.meta.seq,
-                        actor_index = d.actor_index,
-                        count = d.count,
-                        error_kind = "bad_actor",
-                        "actor index points past the boxes; skipping frame"
-                    );
-                    stats.stats.errors += 1;
-                } else {
-                    // No actor chosen (e.g. out of view): not an error.
+            let actor = match d.chosen() {
+                Ok(Some(a)) => *a,
+                // No actor chosen (e.g. out of view): not an error.
+                Ok(None) => {
                     stats.stats.skipped += 1;
+                    continue;
                 }
-                continue;
+                Err(e) => {
+                    warn!(seq = d.meta.seq, error = %e, error_kind = "bad_actor", "skipping frame");
+                    stats.stats.errors += 1;
+                    continue;
+                }
             };
-            if d.actor_track_id != 0 && actor.track_id != d.actor_track_id {
-                warn!(
-                    seq = d.meta.seq,
-                    actor_track_id = d.actor_track_id,
-                    box_track_id = actor.track_id,
-                    error_kind = "bad_actor",
-                    "the actor's box belongs to another track; skipping frame"
-                );
-                stats.stats.errors += 1;
-                continue;
-            }
             let Some(frame) = self
                 .held
                 .iter()
