@@ -224,11 +224,7 @@ impl Feeds {
             .subscriber_builder()
             .create()
             .unwrap();
-        let poses = PoseSubscriber::builder()
-            .prefix(&inst.prefix)
-            .iceoryx2_prefix(&inst.iox_prefix)
-            .create()
-            .expect("client");
+        let poses = inst.client();
         Feeds {
             inst,
             run,

@@ -86,6 +86,31 @@ fn assert_consistent(p: &Pose) {
     }
 }
 
+/// The client's poses, each checked for consistency and for a seq higher
+/// than the last one taken.
+struct Checked {
+    client: PoseSubscriber,
+    last_seq: Option<u64>,
+    poses: u64,
+}
+
+impl Checked {
+    fn next(&mut self, timeout: Duration) -> Option<Pose> {
+        let p = self.client.wait_each(timeout).expect("client")?;
+        assert_consistent(&p);
+        if let Some(last) = self.last_seq {
+            assert!(
+                p.meta.seq > last,
+                "seq went backwards: {} after {last}",
+                p.meta.seq
+            );
+        }
+        self.last_seq = Some(p.meta.seq);
+        self.poses += 1;
+        Some(p)
+    }
+}
+
 #[test]
 fn random_sigkills_at_60_fps_are_survived_with_bounded_gaps() {
     let kills = env_u64("HDE_CHAOS_KILLS", 6);
@@ -101,27 +126,26 @@ fn random_sigkills_at_60_fps_are_survived_with_bounded_gaps() {
          [source]\nfps = 60.0\n",
     );
     let mut run = inst.spawn_run(&[]);
-    let mut client = PoseSubscriber::builder()
-        .prefix(&inst.prefix)
-        .iceoryx2_prefix(&inst.iox_prefix)
-        // Well below the shortest possible gap (back-off 50 ms + restart),
-        // so every gap is seen, even on a fast machine.
-        .stale_after(Duration::from_millis(50))
-        .create()
-        .expect("client");
+    let mut client = Checked {
+        client: inst
+            .client_builder()
+            // Well below the shortest possible gap (back-off 50 ms +
+            // restart), so every gap is seen, even on a fast machine.
+            .stale_after(Duration::from_millis(50))
+            .create()
+            .expect("client"),
+        last_seq: None,
+        poses: 0,
+    };
 
     // Poses flow before the first kill.
     let t0 = Instant::now();
-    let mut last_seq = loop {
+    while !client
+        .next(Duration::from_millis(50))
+        .is_some_and(|p| p.is_valid())
+    {
         assert!(t0.elapsed() < Duration::from_secs(30), "no first pose");
-        if let Some(p) = client.wait_each(Duration::from_millis(50)).expect("client") {
-            assert_consistent(&p);
-            if p.is_valid() {
-                break p.meta.seq;
-            }
-        }
-    };
-    let mut poses = 0u64;
+    }
     let mut worst = (Duration::ZERO, "");
     let mut gaps = Vec::new();
     for k in 0..kills {
@@ -132,16 +156,7 @@ fn random_sigkills_at_60_fps_are_survived_with_bounded_gaps() {
         // Let it run a random while: 50–500 ms.
         let settle = Instant::now() + Duration::from_millis(50 + rng.below(450));
         while Instant::now() < settle {
-            if let Some(p) = client.wait_each(Duration::from_millis(10)).expect("client") {
-                assert_consistent(&p);
-                assert!(
-                    p.meta.seq > last_seq,
-                    "seq went backwards: {} after {last_seq}",
-                    p.meta.seq
-                );
-                last_seq = p.meta.seq;
-                poses += 1;
-            }
+            client.next(Duration::from_millis(10));
         }
         let killed_at = monotonic_ns();
         let t_kill = Instant::now();
@@ -152,21 +167,13 @@ fn random_sigkills_at_60_fps_are_survived_with_bounded_gaps() {
                 t_kill.elapsed() < Duration::from_secs(10),
                 "kill {k}: no pose 10 s after killing {stage}"
             );
-            if let Some(p) = client.wait_each(Duration::from_millis(5)).expect("client") {
-                assert_consistent(&p);
-                assert!(
-                    p.meta.seq > last_seq,
-                    "seq went backwards: {} after {last_seq}",
-                    p.meta.seq
-                );
-                last_seq = p.meta.seq;
-                poses += 1;
+            if let Some(p) = client.next(Duration::from_millis(5)) {
                 if p.is_valid() && p.meta.capture_ns > killed_at {
                     break t_kill.elapsed();
                 }
             }
             if matches!(
-                client.health(),
+                client.client.health(),
                 Health::Stale { .. } | Health::PipelineDown { .. }
             ) {
                 saw_stale = true;
@@ -184,7 +191,8 @@ fn random_sigkills_at_60_fps_are_survived_with_bounded_gaps() {
     }
     gaps.sort();
     eprintln!(
-        "chaos: {kills} kills survived, {poses} poses checked, median resume {:?}, worst {:?} ({})",
+        "chaos: {kills} kills survived, {} poses checked, median resume {:?}, worst {:?} ({})",
+        client.poses,
         gaps.get(gaps.len() / 2).copied().unwrap_or_default(),
         worst.0,
         worst.1

@@ -5,7 +5,6 @@
 
 use std::time::{Duration, Instant};
 
-use hde_client::PoseSubscriber;
 use hde_integration_tests::{last_json_line, signal, wait_with_timeout, Instance};
 use nix::sys::signal::Signal;
 
@@ -24,16 +23,9 @@ fn rss_kb(pid: i32) -> u64 {
 fn slow_and_stuck_planners_do_not_stall_or_grow_the_pipeline() {
     let inst = Instance::new("clients", "[source]\nfps = 30.0\n");
     let mut run = inst.spawn_run(&[]);
-    let client = || {
-        PoseSubscriber::builder()
-            .prefix(&inst.prefix)
-            .iceoryx2_prefix(&inst.iox_prefix)
-            .create()
-            .expect("client")
-    };
-    let mut fast = client();
-    let mut slow = client();
-    let mut stuck = client();
+    let mut fast = inst.client();
+    let mut slow = inst.client();
+    let mut stuck = inst.client();
     // Poses flow.
     let t0 = Instant::now();
     while fast.wait_each(Duration::from_millis(50)).unwrap().is_none() {

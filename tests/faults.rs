@@ -14,9 +14,8 @@ fn sigkill_of_each_stage_is_survived_and_poses_resume_within_a_second() {
     // visible to the client every time.
     let inst = Instance::new("kill", "[supervisor]\nrestart_backoff_min_ms = 250\n");
     let mut run = inst.spawn_run(&[]);
-    let mut client = PoseSubscriber::builder()
-        .prefix(&inst.prefix)
-        .iceoryx2_prefix(&inst.iox_prefix)
+    let mut client = inst
+        .client_builder()
         .stale_after(Duration::from_millis(150))
         .create()
         .expect("client");

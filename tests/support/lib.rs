@@ -140,6 +140,18 @@ impl Instance {
             .expect("start hde run")
     }
 
+    /// A planner's pose subscriber on this instance (stale after 200 ms).
+    pub fn client(&self) -> hde_client::PoseSubscriber {
+        self.client_builder().create().expect("pose client")
+    }
+
+    /// The builder of [`client`](Self::client), for other settings.
+    pub fn client_builder(&self) -> hde_client::PoseSubscriberBuilder {
+        hde_client::PoseSubscriber::builder()
+            .prefix(&self.prefix)
+            .iceoryx2_prefix(&self.iox_prefix)
+    }
+
     /// The iceoryx2 configuration of this instance's domain.
     pub fn iox_config(&self) -> iceoryx2::config::Config {
         open::iceoryx2_config(&self.iox_prefix).expect("iceoryx2 config")
