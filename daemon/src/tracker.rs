@@ -75,6 +75,8 @@ pub struct Track {
     pub id: u64,
     /// Latest box (the prediction while coasting).
     pub rect: PixelBox,
+    /// The last detected box.
+    seen: PixelBox,
     /// Class.
     pub class: ActorClass,
     /// Score of the latest detection.
@@ -184,23 +186,14 @@ impl Tracker {
             let o = obs[oi];
             // Displacement since the last detection, per frame.
             let frames = (t.misses + 1) as f32;
-            let (c0, c1) = (centre(&t.rect), centre(&o.rect));
-            let (c0x, c0y) = if t.misses > 0 {
-                // `rect` holds the prediction while coasting; go back to
-                // the last detection's centre.
-                (
-                    c0.0 - t.velocity.0 * t.misses as f32,
-                    c0.1 - t.velocity.1 * t.misses as f32,
-                )
-            } else {
-                c0
-            };
-            let d = ((c1.0 - c0x) / frames, (c1.1 - c0y) / frames);
+            let (c0, c1) = (centre(&t.seen), centre(&o.rect));
+            let d = ((c1.0 - c0.0) / frames, (c1.1 - c0.1) / frames);
             t.velocity = (
                 t.velocity.0 + g * (d.0 - t.velocity.0),
                 t.velocity.1 + g * (d.1 - t.velocity.1),
             );
             t.rect = o.rect;
+            t.seen = o.rect;
             t.score = o.score;
             t.misses = 0;
         }
@@ -217,6 +210,7 @@ impl Tracker {
                 self.tracks.push(Track {
                     id: self.next_id,
                     rect: o.rect,
+                    seen: o.rect,
                     class: o.class,
                     score: o.score,
                     velocity: (0.0, 0.0),
