@@ -137,7 +137,17 @@ mod tests {
             .arg("5")
             .spawn()
             .unwrap();
-        let kids = children(std::process::id());
+        // The child's command line appears once its exec has replaced the
+        // forked image; on a loaded machine that can lag the spawn.
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let kids = loop {
+            let kids = children(std::process::id());
+            let listed = kids.iter().any(|(p, cmd)| *p == c.id() && cmd == "sleep 5");
+            if listed || Instant::now() > deadline {
+                break kids;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
         let _ = c.kill();
         let _ = c.wait();
         assert!(
