@@ -57,6 +57,10 @@ pub struct Config {
     pub source: Source,
     /// The synthetic scene.
     pub synthetic: Synthetic,
+    /// Intrinsics and placement of a real camera.
+    pub camera: Camera,
+    /// The person / vehicle detector and tracker.
+    pub detect: Detect,
     /// The heading model and ONNX Runtime.
     pub model: Model,
     /// The crop stage.
@@ -99,6 +103,15 @@ pub struct Source {
     pub frames: u64,
     /// Id stamped into every frame's `source_id`.
     pub source_id: u32,
+    /// `file:` / `images:`: at end of stream start again (`--loop`).
+    #[serde(rename = "loop")]
+    pub looping: bool,
+    /// `file:` / `images:` play at their own frame rate, like a camera;
+    /// `false`: as fast as the pipeline takes them.
+    pub realtime: bool,
+    /// A real source without a frame for this long is reported stalled
+    /// (logged, counted in the capture stage's `errors`; it keeps waiting).
+    pub stall_timeout_ms: u64,
 }
 
 impl Default for Source {
@@ -108,6 +121,9 @@ impl Default for Source {
             fps: 30.0,
             frames: 0,
             source_id: 0,
+            looping: false,
+            realtime: true,
+            stall_timeout_ms: 2000,
         }
     }
 }
@@ -159,6 +175,106 @@ impl Default for Synthetic {
             prerender: 0,
             publish_boxes: true,
             publish_camera_pose: true,
+        }
+    }
+}
+
+/// `[camera]`: a real camera's intrinsics and placement. The synthetic
+/// source ignores it (its drone camera is part of the scene).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Camera {
+    /// `"static"`: capture publishes the pose below with every frame (a
+    /// fixed camera); `"external"`: another process (a flight controller
+    /// bridge) publishes `camera_pose`.
+    pub pose: String,
+    /// Focal length x, pixels; 0 = from `hfov_deg`.
+    pub fx: f64,
+    /// Focal length y, pixels; 0 = same as `fx`.
+    pub fy: f64,
+    /// Principal point x, pixels; negative = the image centre.
+    pub cx: f64,
+    /// Principal point y, pixels; negative = the image centre.
+    pub cy: f64,
+    /// Horizontal field of view used when `fx` = 0, degrees.
+    pub hfov_deg: f64,
+    /// OpenCV distortion `[k1, k2, p1, p2, k3]`.
+    pub distortion: [f64; 5],
+    /// Image size the intrinsics refer to (0 = the frames' size); frames of
+    /// another size get the intrinsics scaled.
+    pub width: u32,
+    /// See `width`.
+    pub height: u32,
+    /// Camera centre in the world, metres `[x, y, z]` (z up).
+    pub position: [f64; 3],
+    /// Viewing direction: compass angle from world +x towards +y, degrees.
+    pub yaw_deg: f64,
+    /// Viewing direction below the horizontal, degrees (90 = straight down).
+    pub pitch_deg: f64,
+    /// Rotation about the viewing direction, degrees (positive: the image
+    /// turns clockwise).
+    pub roll_deg: f64,
+}
+
+impl Default for Camera {
+    fn default() -> Self {
+        Camera {
+            pose: "external".into(),
+            fx: 0.0,
+            fy: 0.0,
+            cx: -1.0,
+            cy: -1.0,
+            hfov_deg: 60.0,
+            distortion: [0.0; 5],
+            width: 0,
+            height: 0,
+            position: [0.0, 0.0, 10.0],
+            yaw_deg: 0.0,
+            pitch_deg: 45.0,
+            roll_deg: 0.0,
+        }
+    }
+}
+
+/// `[detect]`: `hde stage detect`, the SSD detector and the tracker.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Detect {
+    /// `"auto"` (on for real sources, off for the synthetic scene, which
+    /// publishes true boxes), `"on"` or `"off"` (an external tracker
+    /// publishes `detections`).
+    pub mode: String,
+    /// The detector ONNX model; empty = search (see `paths`).
+    pub model: String,
+    /// ONNX Runtime intra-op threads of the detector.
+    pub threads: usize,
+    /// Classes kept: any of `"person"`, `"car"`.
+    pub classes: Vec<String>,
+    /// Smallest detection score kept (0–1).
+    pub min_score: f32,
+    /// Boxes of one class overlapping more than this IoU are merged (NMS).
+    pub nms_iou: f32,
+    /// How the filmed actor is chosen: `"largest"`, `"centre"`,
+    /// `"class:person"`, `"class:car"` or `"track:ID"`.
+    pub select: String,
+    /// Smallest IoU of a track's prediction and a detection to associate.
+    pub track_iou: f32,
+    /// Frames a track coasts without a detection before it ends.
+    pub track_max_misses: u32,
+}
+
+impl Default for Detect {
+    fn default() -> Self {
+        Detect {
+            mode: "auto".into(),
+            model: String::new(),
+            threads: 1,
+            classes: vec!["person".into(), "car".into()],
+            min_score: 0.5,
+            nms_iou: 0.45,
+            select: "largest".into(),
+            track_iou: 0.2,
+            track_max_misses: 10,
         }
     }
 }
@@ -347,6 +463,129 @@ impl Config {
                 "a rate in (0, 1000] frames per second",
             ));
         }
+        if s.stall_timeout_ms == 0 {
+            return Err(bad(
+                "source.stall_timeout_ms",
+                "0".into(),
+                "a timeout > 0 ms",
+            ));
+        }
+        let c = &self.camera;
+        if c.pose != "static" && c.pose != "external" {
+            return Err(bad(
+                "camera.pose",
+                format!("{:?}", c.pose),
+                "\"static\" (this config's placement) or \"external\" (poses on camera_pose)",
+            ));
+        }
+        for (key, v) in [("camera.fx", c.fx), ("camera.fy", c.fy)] {
+            if !(v.is_finite() && (v == 0.0 || (1.0..=1e6).contains(&v))) {
+                return Err(bad(key, v.to_string(), "0 (derived) or 1 ..= 1e6 pixels"));
+            }
+        }
+        for (key, v) in [("camera.cx", c.cx), ("camera.cy", c.cy)] {
+            if !(v.is_finite() && v < 1e6) {
+                return Err(bad(
+                    key,
+                    v.to_string(),
+                    "a pixel position (negative = the image centre)",
+                ));
+            }
+        }
+        if !(c.hfov_deg > 1.0 && c.hfov_deg < 179.0) {
+            return Err(bad(
+                "camera.hfov_deg",
+                c.hfov_deg.to_string(),
+                "1 < hfov < 179 degrees",
+            ));
+        }
+        if !c
+            .distortion
+            .iter()
+            .all(|d| d.is_finite() && d.abs() < 100.0)
+        {
+            return Err(bad(
+                "camera.distortion",
+                format!("{:?}", c.distortion),
+                "[k1, k2, p1, p2, k3], finite, each |value| < 100",
+            ));
+        }
+        if (c.width == 0) != (c.height == 0) || c.width > 16384 || c.height > 16384 {
+            return Err(bad(
+                "camera.width",
+                format!("{}x{}", c.width, c.height),
+                "both 0 (the frames' size) or both 1 ..= 16384 pixels",
+            ));
+        }
+        if !c.position.iter().all(|v| v.is_finite()) {
+            return Err(bad(
+                "camera.position",
+                format!("{:?}", c.position),
+                "finite [x, y, z] metres",
+            ));
+        }
+        for (key, v, lo, hi) in [
+            ("camera.yaw_deg", c.yaw_deg, -360.0, 360.0),
+            ("camera.pitch_deg", c.pitch_deg, -90.0, 90.0),
+            ("camera.roll_deg", c.roll_deg, -180.0, 180.0),
+        ] {
+            if !(v.is_finite() && (lo..=hi).contains(&v)) {
+                return Err(bad(key, v.to_string(), &format!("{lo} ..= {hi} degrees")));
+            }
+        }
+        let d = &self.detect;
+        if !["auto", "on", "off"].contains(&d.mode.as_str()) {
+            return Err(bad(
+                "detect.mode",
+                format!("{:?}", d.mode),
+                "\"auto\", \"on\" or \"off\"",
+            ));
+        }
+        if !(1..=64).contains(&d.threads) {
+            return Err(bad(
+                "detect.threads",
+                d.threads.to_string(),
+                "1 ..= 64 threads",
+            ));
+        }
+        if d.classes.is_empty() || d.classes.iter().any(|c| c != "person" && c != "car") {
+            return Err(bad(
+                "detect.classes",
+                format!("{:?}", d.classes),
+                "a non-empty list of \"person\" and \"car\"",
+            ));
+        }
+        if !(d.min_score.is_finite() && d.min_score > 0.0 && d.min_score < 1.0) {
+            return Err(bad(
+                "detect.min_score",
+                d.min_score.to_string(),
+                "0 < score < 1",
+            ));
+        }
+        if !(d.nms_iou.is_finite() && d.nms_iou > 0.0 && d.nms_iou <= 1.0) {
+            return Err(bad("detect.nms_iou", d.nms_iou.to_string(), "0 < IoU <= 1"));
+        }
+        if parse_selection(&d.select).is_none() {
+            return Err(bad(
+                "detect.select",
+                format!("{:?}", d.select),
+                "\"largest\", \"centre\", \"class:person\", \"class:car\" or \"track:ID\" (ID >= 1)",
+            ));
+        }
+        if !(d.track_iou.is_finite() && d.track_iou > 0.0 && d.track_iou < 1.0) {
+            return Err(bad(
+                "detect.track_iou",
+                d.track_iou.to_string(),
+                "0 < IoU < 1",
+            ));
+        }
+        if d.track_max_misses > 1000 {
+            return Err(bad(
+                "detect.track_max_misses",
+                d.track_max_misses.to_string(),
+                "0 ..= 1000 frames",
+            ));
+        }
         let y = &self.synthetic;
         if y.actor != "person" && y.actor != "car" {
             return Err(bad(
@@ -486,6 +725,27 @@ impl Config {
         Ok(())
     }
 
+    /// Whether `hde run` starts `hde stage detect` (`detect.mode`).
+    pub fn detect_enabled(&self) -> bool {
+        match self.detect.mode.as_str() {
+            "on" => true,
+            "off" => false,
+            _ => crate::source::SourceUri::parse(&self.source.uri).is_ok_and(|u| u.is_real()),
+        }
+    }
+
+    /// The tracker's parameters (`[detect]`); the centre of `Centre` is the
+    /// frame's, filled in by the detect stage.
+    pub fn tracker(&self) -> crate::tracker::TrackerConfig {
+        crate::tracker::TrackerConfig {
+            iou_min: self.detect.track_iou,
+            max_misses: self.detect.track_max_misses,
+            selection: parse_selection(&self.detect.select)
+                .unwrap_or(crate::tracker::Selection::Largest),
+            ..Default::default()
+        }
+    }
+
     /// The crop stage's limits on boxes (`[crop]`).
     pub fn box_limits(&self) -> crate::crop::BoxLimits {
         crate::crop::BoxLimits {
@@ -512,6 +772,24 @@ impl Config {
             hfov_deg: y.hfov_deg,
             noise: y.noise,
         }
+    }
+}
+
+/// `detect.select` → the tracker's selection (`Centre` at the origin: the
+/// detect stage moves it to the frame's centre).
+pub fn parse_selection(s: &str) -> Option<crate::tracker::Selection> {
+    use crate::tracker::Selection;
+    use hde_shm_types::ActorClass;
+    match s {
+        "largest" => Some(Selection::Largest),
+        "centre" | "center" => Some(Selection::Centre(0.0, 0.0)),
+        "class:person" => Some(Selection::Class(ActorClass::Person)),
+        "class:car" => Some(Selection::Class(ActorClass::Car)),
+        _ => s
+            .strip_prefix("track:")
+            .and_then(|id| id.parse::<u64>().ok())
+            .filter(|&id| id >= 1)
+            .map(Selection::TrackId),
     }
 }
 

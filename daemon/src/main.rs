@@ -246,7 +246,7 @@ fn run(args: RunArgs) -> Result<()> {
         cfg.synthetic.seed = s;
     }
     cfg.validate("command line")?;
-    hde_daemon::source::SourceUri::parse(&cfg.source.uri)?.ensure_supported()?;
+    hde_daemon::source::SourceUri::parse(&cfg.source.uri)?;
     // Fail before starting anything if the model or runtime is missing.
     let lib =
         hde_daemon::paths::ort_library(args.common.ort_lib.as_deref(), &cfg.model.ort_library)?;

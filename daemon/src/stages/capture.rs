@@ -2,6 +2,11 @@
 //! actor's box (as an external tracker would) and ground truth for the
 //! synthetic source.
 //!
+//! Real sources (`file:`, `gst:`, `images:`, see [`crate::source`]) are
+//! copied once from the decoder's buffer into the loaned sample, with the
+//! static camera pose of `[camera]` when `camera.pose = "static"`. Their
+//! `capture_ns` is the instant the frame was received.
+//!
 //! Frame `seq` is the index on the source's timeline, anchored at an epoch:
 //! the first capture process starts at seq 0 and reports its epoch on
 //! `stats`; the supervisor hands it to a restarted capture (`HDE_EPOCH_NS`),
@@ -17,19 +22,22 @@ use hde_shm_types::{
     GroundTruth, Intrinsics, PixelBox, PixelFormat, Stage, StageState,
 };
 use iceoryx2::prelude::*;
-use tracing::{debug, debug_span, info};
+use tracing::{debug, debug_span, error, info, warn};
 
 use super::{
     publish_err, wait_once, waitset, ws_err, StageCtx, StageError, StageExit, STATS_PERIOD,
 };
-use crate::config::Config;
+use crate::config::{self, Config};
 use crate::ipc::{self, StatsReporter};
-use crate::source::SourceUri;
+use crate::source::{self, FrameSource, Next, OpenError, RawFrame, SourceOptions, SourceUri};
 
-/// Runs the capture stage until a signal or the frame limit.
+/// Runs the capture stage until a signal, the frame limit or the end of
+/// the source.
 pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError> {
     let uri = SourceUri::parse(&cfg.source.uri)?;
-    uri.ensure_supported()?;
+    if uri.is_real() {
+        return run_real(cfg, &uri, epoch_ns);
+    }
     let scene_cfg = cfg.scene();
     let (w, h) = (scene_cfg.width as usize, scene_cfg.height as usize);
     let mut scene = Scene::new(scene_cfg)?;
@@ -65,9 +73,7 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
     let tick = ws.attach_interval(STATS_PERIOD).map_err(ws_err)?;
     super::accept_termination(&ws);
     let period_ns = (1e9 / cfg.source.fps).round() as u64;
-    let start = monotonic_ns();
-    let epoch = epoch_ns.filter(|&e| e <= start).unwrap_or(start);
-    let mut index = (start - epoch).div_ceil(period_ns);
+    let (epoch, mut index) = first_seq(epoch_ns, monotonic_ns(), cfg.source.fps);
     stats.stats.epoch_ns = epoch;
     let limit = cfg.source.frames;
     info!(source = %cfg.source.uri, width = w, height = h, fps = cfg.source.fps, first_seq = index, "capture running");
@@ -253,4 +259,381 @@ fn publish_pose(
         .map_err(|e| publish_err(service, e))?;
     out.notify();
     Ok(())
+}
+
+/// The first `seq` of a capture process: 0 for the first one, and for a
+/// restarted one the index on the timeline at `fps` since the run's epoch,
+/// so sequence numbers never repeat within a run.
+fn first_seq(epoch_ns: Option<u64>, now: u64, fps: f64) -> (u64, u64) {
+    let period_ns = (1e9 / fps).round().max(1.0) as u64;
+    let epoch = epoch_ns.filter(|&e| e <= now).unwrap_or(now);
+    (epoch, (now - epoch).div_ceil(period_ns))
+}
+
+/// Runs a real source: frames as they come, one copy into shared memory.
+fn run_real(cfg: &Config, uri: &SourceUri, epoch_ns: Option<u64>) -> Result<StageExit, StageError> {
+    let opts = SourceOptions {
+        uri: cfg.source.uri.clone(),
+        fps: cfg.source.fps,
+        looping: cfg.source.looping,
+        realtime: cfg.source.realtime,
+    };
+    // A live pipeline's stream error may pass (a camera replugged): the
+    // supervisor restarts capture. Anything else ends the run.
+    let live = matches!(uri, SourceUri::Gst(_));
+    let failed = |error: OpenError| {
+        let permanent = error.is_permanent() || !live;
+        StageError::SourceFailed { error, permanent }
+    };
+    let mut src: Box<dyn FrameSource> = match source::open(uri, &opts) {
+        Some(r) => r.map_err(failed)?,
+        None => {
+            return Err(StageError::Source(crate::source::SourceError::Unknown(
+                cfg.source.uri.clone(),
+            )))
+        }
+    };
+    let stall = Duration::from_millis(cfg.source.stall_timeout_ms);
+
+    // The first frame sizes the segment (it grows if a later frame is
+    // larger).
+    let first = loop {
+        match src.next_frame(stall).map_err(failed)? {
+            Next::Frame(f) => break OwnedFrame::from(f),
+            Next::Pending => {
+                warn!(source = %cfg.source.uri, waited_ms = stall.as_millis() as u64, error_kind = "source_stalled", "no first frame yet")
+            }
+            Next::End => {
+                return Err(failed(OpenError::BadFrame {
+                    uri: cfg.source.uri.clone(),
+                    reason: "the stream ended before its first frame".into(),
+                }))
+            }
+        }
+    };
+    info!(source = %cfg.source.uri, width = first.width, height = first.height, "first frame received");
+
+    let ctx = StageCtx::new(cfg, "capture")?;
+    let n = &ctx.names;
+    let frames = ipc::output_slice::<u8, FrameHeader>(
+        &ctx.node,
+        &n.frames(),
+        &open::FRAMES,
+        first.data.len(),
+    )?;
+    let poses = (cfg.camera.pose == "static")
+        .then(|| ipc::output::<CameraPose, ()>(&ctx.node, &n.camera_pose(), &open::CAMERA_POSE))
+        .transpose()?;
+    let mut stats = StatsReporter::new(&ctx.node, n, Stage::Capture)?;
+    let ws = waitset()?;
+    let tick = ws.attach_interval(STATS_PERIOD).map_err(ws_err)?;
+    super::accept_termination(&ws);
+    let start = monotonic_ns();
+    let (epoch, mut seq) = first_seq(epoch_ns, start, cfg.source.fps);
+    stats.stats.epoch_ns = epoch;
+    info!(source = %cfg.source.uri, first_seq = seq, camera_pose = %cfg.camera.pose, "capture running");
+    stats.publish(StageState::Running);
+
+    let out = Publisher {
+        frames: &frames,
+        poses: poses.as_ref(),
+        camera: &cfg.camera,
+        source_id: cfg.source.source_id,
+        frames_name: n.frames(),
+        pose_name: n.camera_pose(),
+    };
+    let mut size = (first.width, first.height);
+    out.publish(&first.view(), seq, &mut stats)?;
+    seq += 1;
+    drop(first);
+    let limit = cfg.source.frames;
+    let mut last_frame = std::time::Instant::now();
+    let mut stalled = false;
+    loop {
+        if limit > 0 && stats.stats.published >= limit {
+            info!(frames = stats.stats.published, "frame limit reached");
+            stats.publish(StageState::Finished);
+            return Ok(StageExit::SourceFinished);
+        }
+        // A stop request, and the stats tick, without sleeping.
+        let keep_going = wait_once(&ws, Duration::ZERO, |id| {
+            if id.has_event_from(&tick) {
+                stats.publish(StageState::Running);
+            }
+            CallbackProgression::Continue
+        })?;
+        if !keep_going {
+            stats.publish(StageState::Stopping);
+            return Ok(StageExit::Signalled);
+        }
+        stats.stats.skipped = src.skipped();
+        match src.next_frame(Duration::from_millis(100)) {
+            Err(e) => {
+                error!(source = %cfg.source.uri, error = %e, error_kind = "source_failed", frames = stats.stats.published, "the source failed");
+                stats.stats.errors += 1;
+                stats.publish(StageState::Stopping);
+                return Err(failed(e));
+            }
+            Ok(Next::End) => {
+                info!(frames = stats.stats.published, "end of stream");
+                stats.publish(StageState::Finished);
+                return Ok(StageExit::SourceFinished);
+            }
+            Ok(Next::Pending) => {
+                if !stalled && last_frame.elapsed() >= stall {
+                    stalled = true;
+                    stats.stats.errors += 1;
+                    warn!(source = %cfg.source.uri, silent_ms = last_frame.elapsed().as_millis() as u64, error_kind = "source_stalled", "the source stalled: no frame; still waiting");
+                }
+            }
+            Ok(Next::Frame(f)) => {
+                if stalled {
+                    info!(source = %cfg.source.uri, silent_ms = last_frame.elapsed().as_millis() as u64, "the source resumed");
+                    stalled = false;
+                }
+                last_frame = std::time::Instant::now();
+                if (f.width, f.height) != size {
+                    info!(seq, from = %format!("{}x{}", size.0, size.1), to = %format!("{}x{}", f.width, f.height), "frame size changed; the stages follow");
+                    size = (f.width, f.height);
+                }
+                out.publish(&f, seq, &mut stats)?;
+                seq += 1;
+            }
+        }
+    }
+}
+
+/// A copy of a source's frame (only the first, which arrives before the
+/// ports exist).
+struct OwnedFrame {
+    width: u32,
+    height: u32,
+    stride: usize,
+    data: Vec<u8>,
+}
+
+impl From<RawFrame<'_>> for OwnedFrame {
+    fn from(f: RawFrame<'_>) -> Self {
+        OwnedFrame {
+            width: f.width,
+            height: f.height,
+            stride: f.stride,
+            data: f.data.to_vec(),
+        }
+    }
+}
+
+impl OwnedFrame {
+    fn view(&self) -> RawFrame<'_> {
+        RawFrame {
+            width: self.width,
+            height: self.height,
+            stride: self.stride,
+            data: &self.data,
+        }
+    }
+}
+
+/// The ports a real source's frames go out on.
+struct Publisher<'a> {
+    frames: &'a ipc::Output<[u8], FrameHeader>,
+    poses: Option<&'a ipc::Output<CameraPose, ()>>,
+    camera: &'a config::Camera,
+    source_id: u32,
+    frames_name: String,
+    pose_name: String,
+}
+
+impl Publisher<'_> {
+    /// One copy from the decoder's rows into a loaned sample (the source's
+    /// stride is kept), then the static camera pose for the same instant.
+    fn publish(
+        &self,
+        f: &RawFrame<'_>,
+        seq: u64,
+        stats: &mut StatsReporter,
+    ) -> Result<(), StageError> {
+        let t0 = monotonic_ns();
+        let _span = debug_span!("capture", seq).entered();
+        let len = f.stride * (f.height as usize - 1) + 3 * f.width as usize;
+        let sample = self
+            .frames
+            .publisher
+            .loan_slice_uninit(len)
+            .map_err(|e| publish_err(&self.frames_name, e))?;
+        let mut sample = sample.write_from_slice(&f.data[..len]);
+        let mut meta = FrameMeta {
+            seq,
+            capture_ns: t0,
+            source_id: self.source_id,
+            ..Default::default()
+        };
+        if let Some(poses) = self.poses {
+            let (intrinsics, rotation, translation) = static_camera(self.camera, f.width, f.height);
+            poses
+                .publisher
+                .send_copy(CameraPose {
+                    meta,
+                    intrinsics,
+                    rotation,
+                    translation,
+                })
+                .map_err(|e| publish_err(&self.pose_name, e))?;
+            poses.notify();
+        }
+        meta.stamp(Stage::Capture);
+        *sample.user_header_mut() = FrameHeader {
+            meta,
+            width: f.width,
+            height: f.height,
+            stride: f.stride as u32,
+            format: PixelFormat::Rgb8 as u32,
+        };
+        sample
+            .send()
+            .map_err(|e| publish_err(&self.frames_name, e))?;
+        self.frames.notify();
+        stats.stats.published += 1;
+        stats.stats.last_seq = seq;
+        let done = monotonic_ns();
+        stats.record(done - t0, done - t0);
+        Ok(())
+    }
+}
+
+/// The camera of `[camera]` for a `width × height` frame: intrinsics
+/// (scaled when the frame is not the calibrated size), and `T_world_camera`
+/// as row-major rotation and translation (camera axes x right, y down, z
+/// forward).
+pub fn static_camera(
+    c: &config::Camera,
+    width: u32,
+    height: u32,
+) -> (Intrinsics, [f64; 9], [f64; 3]) {
+    let (w, h) = (f64::from(width), f64::from(height));
+    let (cw, ch) = if c.width == 0 {
+        (w, h)
+    } else {
+        (f64::from(c.width), f64::from(c.height))
+    };
+    let fx = if c.fx > 0.0 {
+        c.fx
+    } else {
+        0.5 * cw / (0.5 * c.hfov_deg.to_radians()).tan()
+    };
+    let fy = if c.fy > 0.0 { c.fy } else { fx };
+    let cx = if c.cx >= 0.0 { c.cx } else { 0.5 * cw - 0.5 };
+    let cy = if c.cy >= 0.0 { c.cy } else { 0.5 * ch - 0.5 };
+    let (sx, sy) = (w / cw, h / ch);
+    let intrinsics = Intrinsics {
+        fx: fx * sx,
+        fy: fy * sy,
+        cx: (cx + 0.5) * sx - 0.5,
+        cy: (cy + 0.5) * sy - 0.5,
+        distortion: c.distortion,
+        width,
+        height,
+    };
+    let (yaw, pitch, roll) = (
+        c.yaw_deg.to_radians(),
+        c.pitch_deg.to_radians(),
+        c.roll_deg.to_radians(),
+    );
+    let fwd = [
+        pitch.cos() * yaw.cos(),
+        pitch.cos() * yaw.sin(),
+        -pitch.sin(),
+    ];
+    let right0 = [yaw.sin(), -yaw.cos(), 0.0];
+    let down0 = cross(fwd, right0);
+    let (cr, sr) = (roll.cos(), roll.sin());
+    let right: [f64; 3] = std::array::from_fn(|i| cr * right0[i] + sr * down0[i]);
+    let down: [f64; 3] = std::array::from_fn(|i| -sr * right0[i] + cr * down0[i]);
+    // Columns are the camera axes in world coordinates.
+    let rotation = [
+        right[0], down[0], fwd[0], //
+        right[1], down[1], fwd[1], //
+        right[2], down[2], fwd[2],
+    ];
+    (intrinsics, rotation, c.position)
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn axes(r: &[f64; 9]) -> ([f64; 3], [f64; 3], [f64; 3]) {
+        ([r[0], r[3], r[6]], [r[1], r[4], r[7]], [r[2], r[5], r[8]])
+    }
+
+    fn close(a: [f64; 3], b: [f64; 3]) -> bool {
+        a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12)
+    }
+
+    #[test]
+    fn static_camera_axes_follow_yaw_pitch_and_roll() {
+        let mut c = config::Camera {
+            pitch_deg: 0.0,
+            ..Default::default()
+        };
+        let (_, r, _) = static_camera(&c, 640, 480);
+        let (x, y, z) = axes(&r);
+        assert!(
+            close(z, [1.0, 0.0, 0.0]) && close(x, [0.0, -1.0, 0.0]) && close(y, [0.0, 0.0, -1.0])
+        );
+        c.pitch_deg = 90.0;
+        c.yaw_deg = 90.0;
+        let (_, r, _) = static_camera(&c, 640, 480);
+        let (x, y, z) = axes(&r);
+        // Straight down, image top towards +y.
+        assert!(close(z, [0.0, 0.0, -1.0]), "{z:?}");
+        assert!(close(x, [1.0, 0.0, 0.0]), "{x:?}");
+        assert!(close(y, [0.0, -1.0, 0.0]), "{y:?}");
+        // A proper rotation for any angles.
+        c.yaw_deg = 33.0;
+        c.pitch_deg = 27.0;
+        c.roll_deg = -8.0;
+        let (_, r, _) = static_camera(&c, 640, 480);
+        let m = nalgebra::Matrix3::from_row_slice(&r);
+        assert!((m.transpose() * m - nalgebra::Matrix3::identity()).norm() < 1e-12);
+        assert!((m.determinant() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn intrinsics_scale_with_the_frame_size() {
+        let c = config::Camera {
+            fx: 800.0,
+            cx: 383.5,
+            cy: 287.5,
+            width: 768,
+            height: 576,
+            ..Default::default()
+        };
+        let (k, _, _) = static_camera(&c, 768, 576);
+        assert_eq!((k.fx, k.fy, k.cx, k.cy), (800.0, 800.0, 383.5, 287.5));
+        let (k, _, _) = static_camera(&c, 384, 288);
+        assert_eq!((k.fx, k.fy, k.cx, k.cy), (400.0, 400.0, 191.5, 143.5));
+        // From the field of view: 90° over 640 px is f = 320.
+        let c = config::Camera {
+            hfov_deg: 90.0,
+            ..Default::default()
+        };
+        let (k, _, _) = static_camera(&c, 640, 480);
+        assert!((k.fx - 320.0).abs() < 1e-9 && (k.cx - 319.5).abs() < 1e-12);
+    }
+
+    #[test]
+    fn a_restarted_capture_continues_the_sequence() {
+        assert_eq!(first_seq(None, 5_000, 10.0), (5_000, 0));
+        let (epoch, seq) = first_seq(Some(1_000_000_000), 3_000_000_000, 10.0);
+        assert_eq!((epoch, seq), (1_000_000_000, 20));
+    }
 }

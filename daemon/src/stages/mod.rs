@@ -18,6 +18,11 @@ use crate::config::Config;
 use crate::ipc::{IpcError, StatsReporter, Svc};
 use hde_shm_types::StageState;
 
+/// Exit status of `hde stage capture` whose source failed for good (a
+/// missing file, a bad pipeline string, a recording that is corrupt): the
+/// supervisor ends the run with an error instead of restarting it.
+pub const SOURCE_FAILED_EXIT: u8 = 3;
+
 /// How often each stage publishes its stats.
 pub const STATS_PERIOD: Duration = Duration::from_secs(1);
 
@@ -48,9 +53,18 @@ pub enum StageError {
     /// The synthetic scene.
     #[error(transparent)]
     Scene(#[from] hde_scene::SceneError),
-    /// The capture source.
+    /// The `--source` string.
     #[error(transparent)]
     Source(#[from] crate::source::SourceError),
+    /// The capture source cannot be opened or failed; `permanent` when a
+    /// restart cannot help (see [`SOURCE_FAILED_EXIT`]).
+    #[error("{error}")]
+    SourceFailed {
+        /// What went wrong.
+        error: crate::source::OpenError,
+        /// A missing file, a bad pipeline, a recording that broke.
+        permanent: bool,
+    },
     /// The WaitSet failed.
     #[error("waitset: {0}")]
     WaitSet(String),
