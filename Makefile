@@ -12,8 +12,12 @@ HDE        := target/release/hde
 
 all: build
 
-## setup: system packages and the ONNX Runtime library
-setup: .deps/system.stamp $(ORT_LIB)
+DETECTOR   := .deps/models/ssd-mobilenetv2-oidv4.onnx
+VTEST      := .deps/media/vtest.avi
+
+## setup: system packages, the ONNX Runtime library, the person / vehicle
+## detector (npm @mediapipe/objectron, converted to ONNX) and the test video
+setup: .deps/system.stamp $(ORT_LIB) $(DETECTOR) $(VTEST)
 
 .deps/system.stamp: tools/ensure-system.sh
 	tools/ensure-system.sh
@@ -21,6 +25,12 @@ setup: .deps/system.stamp $(ORT_LIB)
 
 $(ORT_LIB): tools/fetch-onnxruntime.sh
 	PYTHON=$(PYTHON) tools/fetch-onnxruntime.sh $(ORT_DIR)
+
+$(DETECTOR): tools/fetch-detector.sh .deps/system.stamp
+	PYTHON=$(PYTHON) tools/fetch-detector.sh $(DETECTOR)
+
+$(VTEST): tools/fetch-vtest.sh .deps/system.stamp
+	tools/fetch-vtest.sh $(VTEST)
 
 ## build: the hde binary, examples and test binaries (release profile)
 build: setup

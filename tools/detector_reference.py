@@ -32,6 +32,7 @@ import argparse
 import hashlib
 import json
 import os
+import re
 import subprocess
 import sys
 
@@ -363,9 +364,12 @@ def main():
         "stats": stats,
         "detections": dets,
     }
+    text = json.dumps(doc, indent=1)
+    # keep lists of numbers on one line
+    text = re.sub(r"\[\s+([-+0-9.e,\s]+?)\s+\]",
+                  lambda m: "[" + ", ".join(m.group(1).split()).replace(",,", ",") + "]", text)
     with open(args.out, "w") as f:
-        json.dump(doc, f, indent=1)
-        f.write("\n")
+        f.write(text + "\n")
     if args.draw:
         draw(rgb, dets, args.draw)
     counts = {}

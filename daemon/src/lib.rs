@@ -24,8 +24,10 @@
 //! assert_eq!(square.side, 40.0);
 //! ```
 
+pub mod annotate;
 pub mod config;
 pub mod crop;
+pub mod detector;
 pub mod geometry;
 pub mod ipc;
 pub mod model;

@@ -36,6 +36,10 @@ enum Command {
     /// fps, latency, drops, restarts, CPU and memory, and the pose age.
     /// Ctrl-C quits.
     Top(TopArgs),
+    /// Write annotated frames of a running pipeline into a folder (what
+    /// `hde run --annotate DIR` starts beside the stages).
+    #[command(hide = true)]
+    Annotate(AnnotateArgs),
     /// Configuration tools.
     Config {
         #[command(subcommand)]
@@ -74,15 +78,28 @@ struct Common {
     /// libonnxruntime.so (overrides HDE_ORT_LIB and model.ort_library).
     #[arg(long)]
     ort_lib: Option<PathBuf>,
+    /// The SSD person / vehicle detector (overrides HDE_DETECTOR and
+    /// detect.model).
+    #[arg(long)]
+    detector: Option<PathBuf>,
 }
 
 #[derive(Args)]
 struct RunArgs {
     #[command(flatten)]
     common: Common,
-    /// Frame source: synthetic, file:PATH, gst:PIPELINE or images:DIR.
+    /// Frame source: synthetic, file:PATH, gst:PIPELINE or images:DIR
+    /// (e.g. `gst:v4l2src device=/dev/video0`; hde appends the RGB caps and
+    /// the appsink).
     #[arg(long)]
     source: Option<String>,
+    /// file: / images: start again at the end instead of stopping.
+    #[arg(long = "loop")]
+    looping: bool,
+    /// Write annotated frames (boxes, track ids, heading arrows, the
+    /// actor's path on the ground) as PNG files into this folder.
+    #[arg(long, value_name = "DIR")]
+    annotate: Option<PathBuf>,
     /// Stop after this many captured frames and print the summary JSON.
     #[arg(long)]
     frames: Option<u64>,
@@ -130,8 +147,16 @@ struct TopArgs {
 }
 
 #[derive(Args)]
+struct AnnotateArgs {
+    /// Folder for `frame-<seq>.png`.
+    dir: PathBuf,
+    #[command(flatten)]
+    instance: InstanceArgs,
+}
+
+#[derive(Args)]
 struct StageArgs {
-    /// capture, crop, infer or raycast.
+    /// capture, detect, crop, infer or raycast.
     name: String,
     #[command(flatten)]
     common: Common,
@@ -245,6 +270,9 @@ fn run(args: RunArgs) -> Result<()> {
     if let Some(s) = args.seed {
         cfg.synthetic.seed = s;
     }
+    if args.looping {
+        cfg.source.looping = true;
+    }
     cfg.validate("command line")?;
     hde_daemon::source::SourceUri::parse(&cfg.source.uri)?;
     // Fail before starting anything if the model or runtime is missing.
@@ -257,11 +285,28 @@ fn run(args: RunArgs) -> Result<()> {
         "--ort-lib".to_owned(),
         lib.display().to_string(),
     ];
+    let mut detect_args = Vec::new();
+    if cfg.detect_enabled() {
+        let detector =
+            hde_daemon::paths::detector(args.common.detector.as_deref(), &cfg.detect.model)?;
+        detect_args = vec![
+            "--detector".to_owned(),
+            detector.display().to_string(),
+            "--ort-lib".to_owned(),
+            lib.display().to_string(),
+        ];
+    }
+    if let Some(dir) = &args.annotate {
+        std::fs::create_dir_all(dir)
+            .with_context(|| format!("cannot create the --annotate folder {}", dir.display()))?;
+    }
     let exe = std::env::current_exe().context("cannot find the hde executable")?;
     let summary = supervisor::run(&RunOptions {
         config: cfg,
         exe,
         infer_args,
+        detect_args,
+        annotate: args.annotate.clone(),
         live: !args.quiet,
     })?;
     // A reader that went away (a closed pipe) must not turn a clean stop
@@ -271,15 +316,18 @@ fn run(args: RunArgs) -> Result<()> {
     if let Err(e) = writeln!(std::io::stdout(), "{line}") {
         tracing::warn!(error = %e, summary = %line, "cannot print the summary");
     }
+    if let Some(e) = summary.source_error {
+        bail!("{e}");
+    }
     Ok(())
 }
 
-fn stage(args: StageArgs) -> Result<()> {
+fn stage(args: StageArgs) -> Result<ExitCode> {
     stages::block_termination();
     let cfg = load_config(&args.common.instance)?;
     let Some(stage) = Stage::from_name(&args.name) else {
         bail!(
-            "unknown stage {:?}: use capture, crop, infer or raycast",
+            "unknown stage {:?}: use capture, detect, crop, infer or raycast",
             args.name
         );
     };
@@ -291,16 +339,35 @@ fn stage(args: StageArgs) -> Result<()> {
             stages::capture::run(&cfg, epoch)
         }
         Stage::Crop => stages::crop::run(&cfg),
-        Stage::Infer => stages::infer::run(&cfg, args.common.model.as_deref(), args.common.ort_lib.as_deref()),
+        Stage::Infer => stages::infer::run(
+            &cfg,
+            args.common.model.as_deref(),
+            args.common.ort_lib.as_deref(),
+        ),
         Stage::Raycast => stages::raycast::run(&cfg),
-        Stage::Detect => bail!("stage detect is not yet supported in this release; publish boxes on <prefix>/detections instead"),
-    }
-    .with_context(|| format!("stage {} failed", stage.name()))?;
+        Stage::Detect => stages::detect::run(
+            &cfg,
+            args.common.detector.as_deref(),
+            args.common.ort_lib.as_deref(),
+        ),
+    };
+    let exit = match exit {
+        Ok(exit) => exit,
+        Err(
+            e @ stages::StageError::SourceFailed {
+                permanent: true, ..
+            },
+        ) => {
+            tracing::error!(error_kind = "source_failed", "stage capture failed: {e}");
+            return Ok(ExitCode::from(stages::SOURCE_FAILED_EXIT));
+        }
+        Err(e) => return Err(e).with_context(|| format!("stage {} failed", stage.name())),
+    };
     match exit {
         StageExit::Signalled => tracing::info!("stopped"),
         StageExit::SourceFinished => tracing::info!("source finished"),
     }
-    Ok(())
+    Ok(ExitCode::SUCCESS)
 }
 
 fn status(args: StatusArgs) -> Result<ExitCode> {
@@ -369,12 +436,23 @@ fn main() -> ExitCode {
     let journal = init_logging();
     let result = match cli.command {
         Command::Run(a) => run(a),
-        Command::Stage(a) => stage(a),
+        Command::Stage(a) => match stage(a) {
+            Ok(code) => return code,
+            Err(e) => Err(e),
+        },
         Command::Status(a) => match status(a) {
             Ok(code) => return code,
             Err(e) => Err(e),
         },
         Command::Top(a) => top(a),
+        Command::Annotate(a) => {
+            stages::block_termination();
+            load_config(&a.instance).and_then(|cfg| {
+                hde_daemon::annotate::run(&cfg, &a.dir)
+                    .map(|_| ())
+                    .map_err(Into::into)
+            })
+        }
         Command::Config { command } => match command {
             ConfigCommand::Check { file } => Config::load(&file)
                 .map(|_| println!("ok"))

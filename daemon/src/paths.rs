@@ -11,6 +11,8 @@ use std::path::{Path, PathBuf};
 
 /// File name of the ONNX Runtime library fetched by setup.
 pub const ORT_LIBRARY: &str = "libonnxruntime.so.1.31.1";
+/// File name of the person / vehicle detector fetched by setup.
+pub const DETECTOR_MODEL: &str = "ssd-mobilenetv2-oidv4.onnx";
 /// File name of the bundled default model.
 pub const DEFAULT_MODEL: &str = "heading-mobilenet-a025.onnx";
 
@@ -113,6 +115,23 @@ pub fn model(flag: Option<&Path>, config: &str) -> Result<PathBuf, NotFound> {
             &format!("../share/hde/models/{DEFAULT_MODEL}"),
         ],
         &format!("models/{DEFAULT_MODEL}"),
+    )
+}
+
+/// Finds the detector model (`detect.model`, `HDE_DETECTOR`, beside the
+/// executable, or `.deps/models/` where setup puts it).
+pub fn detector(flag: Option<&Path>, config: &str) -> Result<PathBuf, NotFound> {
+    search(
+        "detector model",
+        "--detector",
+        flag,
+        "HDE_DETECTOR",
+        config,
+        &[
+            &format!("models/{DETECTOR_MODEL}"),
+            &format!("../share/hde/models/{DETECTOR_MODEL}"),
+        ],
+        &format!(".deps/models/{DETECTOR_MODEL}"),
     )
 }
 

@@ -164,8 +164,13 @@ struct Book {
 }
 
 impl Book {
+    /// Every stage of a pipeline, and `detect` once it reported.
+    fn expected(&self, stage: Stage) -> bool {
+        START_ORDER.contains(&stage) || self.stages.contains_key(&(stage as u32))
+    }
+
     fn complete(&self) -> bool {
-        START_ORDER.iter().all(|s| {
+        Stage::ALL.iter().filter(|s| self.expected(**s)).all(|s| {
             self.stages
                 .get(&(*s as u32))
                 .is_some_and(|b| b.history.len() >= 2)
@@ -381,7 +386,7 @@ impl Monitor {
         let mut problems = Vec::new();
         let mut stages = Vec::new();
         for stage in Stage::ALL {
-            if !START_ORDER.contains(&stage) {
+            if !self.book.expected(stage) {
                 continue;
             }
             let Some(b) = self.book.stages.get(&(stage as u32)) else {

@@ -68,6 +68,13 @@ pub struct Summary {
     /// Share of poses with heading error < 45°.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub acc_45: Option<f64>,
+    /// Share of captured frames that got a valid pose.
+    pub pose_share: f64,
+    /// How often the actor's track id changed between consecutive poses.
+    pub track_switches: u64,
+    /// Why the run ended early, when the source failed for good.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source_error: Option<String>,
 }
 
 /// Accumulates poses and ground truth during a run.
@@ -87,6 +94,8 @@ pub struct Recorder {
     pub last_pose_seq: Option<u64>,
     latencies_ns: Reservoir<u64>,
     latency_max_ns: u64,
+    last_track: Option<u64>,
+    track_switches: u64,
     position_err: Reservoir<f64>,
     heading_err_deg: Reservoir<f64>,
     /// Scored poses, the sum of their heading errors, and how many were
@@ -185,6 +194,10 @@ impl Recorder {
             return None;
         }
         self.poses += 1;
+        if self.last_track.is_some_and(|t| t != p.track_id) {
+            self.track_switches += 1;
+        }
+        self.last_track = Some(p.track_id);
         let lat = p.meta.latency_ns(Stage::Raycast)?;
         self.latencies_ns.push(lat);
         self.latency_max_ns = self.latency_max_ns.max(lat);
@@ -256,6 +269,9 @@ impl Recorder {
             }),
             acc_22_5: has_truth.then(|| round(self.within_22_5 as f64 / n, 4)),
             acc_45: has_truth.then(|| round(self.within_45 as f64 / n, 4)),
+            pose_share: round(self.poses as f64 / frames.max(1) as f64, 4),
+            track_switches: self.track_switches,
+            source_error: None,
         }
     }
 }

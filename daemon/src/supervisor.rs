@@ -27,8 +27,18 @@ use crate::summary::{Recorder, Summary};
 /// Supervisor tick: reaping, restarts, health, watchdog.
 const TICK: Duration = Duration::from_millis(20);
 
-/// Stages in start order (downstream first).
+/// The stages every pipeline runs, in start order (downstream first).
 pub const START_ORDER: [Stage; 4] = [Stage::Raycast, Stage::Infer, Stage::Crop, Stage::Capture];
+
+/// The stages `cfg` runs, in start order: [`START_ORDER`] with `detect`
+/// before `capture` when the detector is enabled (`detect.mode`).
+pub fn start_order(cfg: &Config) -> Vec<Stage> {
+    let mut order = START_ORDER.to_vec();
+    if cfg.detect_enabled() {
+        order.insert(3, Stage::Detect);
+    }
+    order
+}
 
 /// Environment variable carrying the effective config (TOML) to stages.
 pub const CONFIG_ENV: &str = "HDE_CONFIG_TOML";
@@ -86,6 +96,11 @@ pub struct RunOptions {
     pub exe: PathBuf,
     /// Extra arguments for `hde stage infer` (model and runtime flags).
     pub infer_args: Vec<String>,
+    /// Extra arguments for `hde stage detect` (detector and runtime flags).
+    pub detect_args: Vec<String>,
+    /// Write annotated frames into this folder (`hde annotate`, a helper
+    /// process that is not restarted).
+    pub annotate: Option<PathBuf>,
     /// Print the live line (at most once a second).
     pub live: bool,
 }
@@ -263,8 +278,14 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
     let spawn = |stage: Stage, restarts: u64| -> Result<Child, SupervisorError> {
         let mut cmd = Command::new(&opts.exe);
         cmd.arg("stage").arg(stage.name());
-        if stage == Stage::Infer {
-            cmd.args(&opts.infer_args);
+        match stage {
+            Stage::Infer => {
+                cmd.args(&opts.infer_args);
+            }
+            Stage::Detect => {
+                cmd.args(&opts.detect_args);
+            }
+            _ => {}
         }
         cmd.env(CONFIG_ENV, &toml)
             .env(RESTARTS_ENV, restarts.to_string())
@@ -276,29 +297,30 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
         if let (Stage::Capture, Some(e)) = (stage, epoch.get()) {
             cmd.env(EPOCH_ENV, e.to_string());
         }
-        let mask = crate::stages::termination_signals();
-        // SAFETY: only async-signal-safe calls between fork and exec.
-        unsafe {
-            cmd.pre_exec(move || {
-                // Own process group: a terminal's Ctrl-C reaches only the
-                // supervisor, which stops the stages in order.
-                nix::unistd::setpgid(Pid::from_raw(0), Pid::from_raw(0))?;
-                // Stop with the supervisor, even if it is SIGKILLed.
-                nix::sys::prctl::set_pdeathsig(Signal::SIGTERM)?;
-                // Start with SIGINT/SIGTERM blocked (the mask survives exec);
-                // the stage unblocks them once iceoryx2 handles them.
-                nix::sys::signal::sigprocmask(
-                    nix::sys::signal::SigmaskHow::SIG_BLOCK,
-                    Some(&mask),
-                    None,
-                )?;
-                Ok(())
-            });
-        }
+        child_of_supervisor(&mut cmd);
         cmd.spawn().map_err(|e| SupervisorError::Spawn {
             stage: stage.name(),
             reason: e.to_string(),
         })
+    };
+    // The annotator subscribes before the first frame is captured; it is
+    // a helper, not a stage: never restarted, stopped last.
+    let mut annotator = match &opts.annotate {
+        None => None,
+        Some(dir) => {
+            let mut cmd = Command::new(&opts.exe);
+            cmd.arg("annotate").arg(dir).env(CONFIG_ENV, &toml);
+            for v in crate::notify::ENV_VARS {
+                cmd.env_remove(v);
+            }
+            child_of_supervisor(&mut cmd);
+            let child = cmd.spawn().map_err(|e| SupervisorError::Spawn {
+                stage: "annotate",
+                reason: e.to_string(),
+            })?;
+            info!(pid = child.id(), dir = %dir.display(), "annotator started");
+            Some(child)
+        }
     };
 
     let mut book = StatsBook::default();
@@ -322,7 +344,7 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
     // Start downstream first; each stage must report Running before the
     // next (upstream) one starts.
     let mut interrupted = false;
-    for stage in START_ORDER {
+    for stage in start_order(cfg) {
         notify_status(notifier, &format!("starting stage {}", stage.name()));
         let mut child = spawn(stage, 0)?;
         let pid = child.id();
@@ -372,6 +394,7 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
     let mut live_poses = 0u64;
     let mut live_lat: Vec<u64> = Vec::new();
     let mut finished_at: Option<Instant> = None;
+    let mut source_error: Option<String> = None;
     let mut last_pose_at = Instant::now();
     let mut watch = Watch::new(cfg.source.fps, notifier.watchdog_interval());
     notify_status(notifier, "all stages running; waiting for the first pose");
@@ -500,6 +523,19 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
                 finished_at = Some(Instant::now());
                 continue;
             }
+            if p.stage == Stage::Capture
+                && status.code() == Some(i32::from(crate::stages::SOURCE_FAILED_EXIT))
+            {
+                let e = format!(
+                    "the source {} failed and cannot be restarted (see the capture log above)",
+                    cfg.source.uri
+                );
+                error!(error_kind = "source_failed", "{e}; ending the run");
+                watch.error(e.clone());
+                source_error = Some(e);
+                finished_at = Some(Instant::now());
+                continue;
+            }
             // A stage that ran a while has its back-off reset.
             if p.started.elapsed() > Duration::from_secs(10) {
                 p.backoff = min_backoff;
@@ -564,6 +600,19 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
         },
     );
     stop_all(&mut procs, cfg);
+    if let Some(mut a) = annotator.take() {
+        // It draws what it still holds, then exits.
+        let _ = kill(Pid::from_raw(a.id() as i32), Signal::SIGTERM);
+        let t0 = Instant::now();
+        while matches!(a.try_wait(), Ok(None)) && t0.elapsed() < Duration::from_secs(10) {
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        if matches!(a.try_wait(), Ok(None)) {
+            warn!("the annotator did not stop within 10 s; killing it");
+            let _ = a.kill();
+            let _ = a.wait();
+        }
+    }
     // Final stats and poses published while stopping.
     drain_stats(&mut book);
     while let Ok(Some(p)) = poses_in.sub.receive() {
@@ -572,7 +621,31 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
     let frames = frames_captured(&book, &rec);
     let restarts = procs.iter().map(|p| p.restarts).sum();
     let dropped = unaccounted(&book, &rec);
-    Ok(rec.summary(frames, restarts, dropped))
+    let mut summary = rec.summary(frames, restarts, dropped);
+    summary.source_error = source_error;
+    Ok(summary)
+}
+
+/// Makes a spawned process a well-behaved child of the supervisor: its own
+/// process group (a terminal's Ctrl-C reaches only the supervisor, which
+/// stops the stages in order), SIGTERM when the supervisor dies (even by
+/// SIGKILL), and SIGINT/SIGTERM blocked until it installed its handler
+/// (the mask survives exec).
+fn child_of_supervisor(cmd: &mut Command) {
+    let mask = crate::stages::termination_signals();
+    // SAFETY: only async-signal-safe calls between fork and exec.
+    unsafe {
+        cmd.pre_exec(move || {
+            nix::unistd::setpgid(Pid::from_raw(0), Pid::from_raw(0))?;
+            nix::sys::prctl::set_pdeathsig(Signal::SIGTERM)?;
+            nix::sys::signal::sigprocmask(
+                nix::sys::signal::SigmaskHow::SIG_BLOCK,
+                Some(&mask),
+                None,
+            )?;
+            Ok(())
+        });
+    }
 }
 
 /// Captured frames that are neither a pose sample nor deliberately skipped

@@ -143,6 +143,11 @@ impl Tracker {
         }
     }
 
+    /// Changes how the actor is chosen (from the next update on).
+    pub fn set_selection(&mut self, selection: Selection) {
+        self.cfg.selection = selection;
+    }
+
     /// The live tracks.
     pub fn tracks(&self) -> &[Track] {
         &self.tracks

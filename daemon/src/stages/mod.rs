@@ -5,6 +5,7 @@
 
 pub mod capture;
 pub mod crop;
+pub mod detect;
 pub mod infer;
 pub mod raycast;
 

@@ -1,0 +1,489 @@
+//! Annotated output (`hde run --annotate DIR`): every frame with its boxes,
+//! track ids, the chosen actor's heading arrow (θ_image drawn at the foot
+//! point) and an inset plot of the actor's path on the ground, as PNG files
+//! `DIR/frame-<seq>.png`.
+//!
+//! `hde annotate` is a helper process beside the pipeline, like a planner: it
+//! subscribes to `frames`, `detections` and `actor_pose`, copies each frame
+//! out of shared memory, waits briefly for its pose, draws and writes. It is
+//! never on the pipeline's path: when it falls behind, iceoryx2 drops the
+//! oldest samples of its queues, not the stages' frames.
+//!
+//! [`draw`] is the pure part: it paints onto an RGB buffer.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use hde_shm_types::open;
+use hde_shm_types::{pose_status, ActorClass, ActorPose, Detections, FrameHeader, ServiceNames};
+use iceoryx2::prelude::*;
+use plotters::prelude::*;
+use tracing::{info, warn};
+
+use crate::config::Config;
+use crate::ipc::{self, Svc};
+
+/// Font of the labels (Debian's fonts-dejavu-core, installed by setup).
+pub const FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
+
+/// Frames waiting for their pose before they are drawn without one.
+const WAIT_FRAMES: u64 = 8;
+/// Ground positions kept for the path inset.
+const TRAIL: usize = 600;
+
+/// Annotation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum AnnotateError {
+    /// The label font is missing.
+    #[error("font {path}: {reason} (run `make setup`: fonts-dejavu-core)")]
+    Font {
+        /// The font file.
+        path: &'static str,
+        /// Why.
+        reason: String,
+    },
+    /// Drawing failed.
+    #[error("drawing failed: {0}")]
+    Draw(String),
+    /// The PNG could not be written.
+    #[error("cannot write {path}: {reason}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// Ports.
+    #[error(transparent)]
+    Ipc(#[from] ipc::IpcError),
+    /// The prefix.
+    #[error(transparent)]
+    Name(#[from] hde_shm_types::NameError),
+    /// The WaitSet.
+    #[error("waitset: {0}")]
+    WaitSet(String),
+}
+
+/// Registers the label font with plotters once per process.
+pub fn register_font() -> Result<(), AnnotateError> {
+    static DONE: std::sync::OnceLock<Result<(), String>> = std::sync::OnceLock::new();
+    DONE.get_or_init(|| {
+        let font = std::fs::read(FONT).map_err(|e| e.to_string())?;
+        let font: &'static [u8] = Box::leak(font.into_boxed_slice());
+        plotters::style::register_font("sans-serif", FontStyle::Normal, font)
+            .map_err(|_| "not a TrueType font".to_owned())
+    })
+    .clone()
+    .map_err(|reason| AnnotateError::Font { path: FONT, reason })
+}
+
+fn derr<E: std::fmt::Display>(e: E) -> AnnotateError {
+    AnnotateError::Draw(e.to_string())
+}
+
+/// A colour per track id (0: grey).
+pub fn track_colour(id: u64) -> RGBColor {
+    const PALETTE: [RGBColor; 8] = [
+        RGBColor(31, 119, 180),
+        RGBColor(255, 127, 14),
+        RGBColor(44, 160, 44),
+        RGBColor(214, 39, 40),
+        RGBColor(148, 103, 189),
+        RGBColor(140, 86, 75),
+        RGBColor(227, 119, 194),
+        RGBColor(23, 190, 207),
+    ];
+    if id == 0 {
+        RGBColor(160, 160, 160)
+    } else {
+        PALETTE[(id as usize - 1) % PALETTE.len()]
+    }
+}
+
+const ACTOR: RGBColor = RGBColor(255, 230, 0);
+
+/// Paints boxes, ids, the actor's heading arrow and the ground path inset
+/// onto `rgb` (`width × height × 3`, rows packed).
+pub fn draw(
+    rgb: &mut [u8],
+    width: u32,
+    height: u32,
+    dets: Option<&Detections>,
+    pose: Option<&ActorPose>,
+    trail: &[(f64, f64)],
+) -> Result<(), AnnotateError> {
+    register_font()?;
+    let root = BitMapBackend::with_buffer(rgb, (width, height)).into_drawing_area();
+    let label = ("sans-serif", 14).into_font();
+    let actor_id = dets.map_or(0, |d| d.actor_track_id);
+    if let Some(d) = dets {
+        for b in d.valid() {
+            if !b.rect.is_well_formed() {
+                continue;
+            }
+            let is_actor = b.track_id != 0 && b.track_id == actor_id;
+            let colour = if is_actor {
+                ACTOR
+            } else {
+                track_colour(b.track_id)
+            };
+            let (x0, y0, x1, y1) = (
+                b.rect.x0 as i32,
+                b.rect.y0 as i32,
+                b.rect.x1 as i32,
+                b.rect.y1 as i32,
+            );
+            let stroke = if is_actor { 3 } else { 2 };
+            root.draw(&Rectangle::new(
+                [(x0, y0), (x1, y1)],
+                colour.stroke_width(stroke),
+            ))
+            .map_err(derr)?;
+            let text = format!(
+                "#{} {} {:.2}",
+                b.track_id,
+                ActorClass::from_u32(b.class).name(),
+                b.score
+            );
+            let ty = (y0 - 16).max(0);
+            root.draw(&Rectangle::new(
+                [(x0, ty), (x0 + 7 * text.len() as i32 + 4, ty + 16)],
+                colour.filled(),
+            ))
+            .map_err(derr)?;
+            root.draw(&Text::new(text, (x0 + 2, ty + 1), label.color(&BLACK)))
+                .map_err(derr)?;
+        }
+    }
+    if let Some(p) = pose.filter(|p| p.source_box.is_well_formed()) {
+        // θ_image at the foot point: 0 = image right, +π/2 = image up.
+        let (fx, fy) = p.source_box.foot();
+        let len = (p.source_box.height() * 0.6).clamp(25.0, 120.0);
+        let (c, s) = (p.theta_image.cos(), p.theta_image.sin());
+        let tip = (fx + len * c, fy - len * s);
+        let head = |a: f32| {
+            let (hc, hs) = ((p.theta_image + a).cos(), (p.theta_image + a).sin());
+            ((tip.0 - 12.0 * hc) as i32, (tip.1 + 12.0 * hs) as i32)
+        };
+        let t = (tip.0 as i32, tip.1 as i32);
+        let style = ACTOR.stroke_width(3);
+        root.draw(&PathElement::new(vec![(fx as i32, fy as i32), t], style))
+            .map_err(derr)?;
+        root.draw(&PathElement::new(vec![head(0.45), t, head(-0.45)], style))
+            .map_err(derr)?;
+        root.draw(&Circle::new((fx as i32, fy as i32), 4, ACTOR.filled()))
+            .map_err(derr)?;
+        let text = if p.status & pose_status::VALID != 0 {
+            format!(
+                "x {:.1} m  y {:.1} m  heading {:.0}°  conf {:.2}",
+                p.x,
+                p.y,
+                p.theta_world.to_degrees(),
+                p.confidence
+            )
+        } else {
+            format!("no ground pose (status {:#x})", p.status)
+        };
+        root.draw(&Rectangle::new(
+            [(0, 0), (7 * text.len() as i32 + 10, 20)],
+            BLACK.mix(0.6).filled(),
+        ))
+        .map_err(derr)?;
+        root.draw(&Text::new(text, (5, 3), label.color(&WHITE)))
+            .map_err(derr)?;
+    }
+    draw_path(&root, width, height, trail, pose)?;
+    root.present().map_err(derr)
+}
+
+/// The inset: the actor's ground path (world x right, y up), newest point
+/// with its heading.
+fn draw_path<DB: DrawingBackend>(
+    root: &DrawingArea<DB, plotters::coord::Shift>,
+    width: u32,
+    height: u32,
+    trail: &[(f64, f64)],
+    pose: Option<&ActorPose>,
+) -> Result<(), AnnotateError> {
+    if trail.is_empty() {
+        return Ok(());
+    }
+    let side = (width.min(height) / 3).clamp(80, 260) as i32;
+    let x0 = width as i32 - side - 8;
+    let y0 = height as i32 - side - 8;
+    let inset = root.clone().shrink((x0, y0), (side as u32, side as u32));
+    inset.fill(&WHITE.mix(0.85)).map_err(derr)?;
+    let (mut lo_x, mut hi_x, mut lo_y, mut hi_y) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for &(x, y) in trail {
+        lo_x = lo_x.min(x);
+        hi_x = hi_x.max(x);
+        lo_y = lo_y.min(y);
+        hi_y = hi_y.max(y);
+    }
+    // Square metres, at least 4 m across, 10% margin.
+    let span = (hi_x - lo_x).max(hi_y - lo_y).max(4.0) * 1.1;
+    let (cx, cy) = (0.5 * (lo_x + hi_x), 0.5 * (lo_y + hi_y));
+    let mut chart = ChartBuilder::on(&inset)
+        .margin(4)
+        .x_label_area_size(16)
+        .y_label_area_size(24)
+        .caption("ground path (m)", ("sans-serif", 11))
+        .build_cartesian_2d(
+            cx - span / 2.0..cx + span / 2.0,
+            cy - span / 2.0..cy + span / 2.0,
+        )
+        .map_err(derr)?;
+    chart
+        .configure_mesh()
+        .x_labels(4)
+        .y_labels(4)
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_label_formatter(&|v| format!("{v:.0}"))
+        .label_style(("sans-serif", 9))
+        .light_line_style(WHITE.mix(0.0))
+        .draw()
+        .map_err(derr)?;
+    chart
+        .draw_series(LineSeries::new(
+            trail.iter().copied(),
+            RGBColor(31, 119, 180).stroke_width(2),
+        ))
+        .map_err(derr)?;
+    if let Some(p) = pose.filter(|p| p.status & pose_status::VALID != 0) {
+        let l = span * 0.12;
+        let tip = (p.x + l * p.theta_world.cos(), p.y + l * p.theta_world.sin());
+        chart
+            .draw_series(std::iter::once(PathElement::new(
+                vec![(p.x, p.y), tip],
+                RGBColor(214, 39, 40).stroke_width(2),
+            )))
+            .map_err(derr)?;
+        chart
+            .draw_series(std::iter::once(Circle::new(
+                (p.x, p.y),
+                3,
+                RGBColor(214, 39, 40).filled(),
+            )))
+            .map_err(derr)?;
+    }
+    Ok(())
+}
+
+/// One frame copied out of shared memory, packed rows.
+struct Held {
+    width: u32,
+    height: u32,
+    rgb: Vec<u8>,
+}
+
+/// Writes `DIR/frame-<seq>.png`.
+fn write_png(dir: &Path, seq: u64, f: Held) -> Result<PathBuf, AnnotateError> {
+    let path = dir.join(format!("frame-{seq:06}.png"));
+    let img = image::RgbImage::from_raw(f.width, f.height, f.rgb).ok_or_else(|| {
+        AnnotateError::Write {
+            path: path.clone(),
+            reason: "buffer does not match the frame size".into(),
+        }
+    })?;
+    img.save(&path).map_err(|e| AnnotateError::Write {
+        path: path.clone(),
+        reason: e.to_string(),
+    })?;
+    Ok(path)
+}
+
+/// Runs `hde annotate` until SIGINT/SIGTERM: frames of the instance of
+/// `cfg`, annotated, into `dir`. Returns the number of files written.
+pub fn run(cfg: &Config, dir: &Path) -> Result<u64, AnnotateError> {
+    register_font()?;
+    std::fs::create_dir_all(dir).map_err(|e| AnnotateError::Write {
+        path: dir.to_owned(),
+        reason: e.to_string(),
+    })?;
+    let node = ipc::node(cfg, "annotate")?;
+    let n = ServiceNames::new(&cfg.instance.prefix)?;
+    let frames = ipc::input_slice::<u8, FrameHeader>(&node, &n.frames(), &open::FRAMES)?;
+    let dets = ipc::input::<Detections, ()>(&node, &n.detections(), &open::DETECTIONS)?;
+    let poses = ipc::input::<ActorPose, ()>(&node, &n.actor_pose(), &open::ACTOR_POSE)?;
+    let ws = WaitSetBuilder::new()
+        .create::<Svc>()
+        .map_err(|e| AnnotateError::WaitSet(format!("{e:?}")))?;
+    let wse =
+        |e: iceoryx2::waitset::WaitSetAttachmentError| AnnotateError::WaitSet(format!("{e:?}"));
+    let _g1 = ws.attach_notification(&frames.listener).map_err(wse)?;
+    let _g2 = ws.attach_notification(&dets.listener).map_err(wse)?;
+    let _g3 = ws.attach_notification(&poses.listener).map_err(wse)?;
+    crate::stages::accept_termination(&ws);
+    info!(dir = %dir.display(), "annotating frames");
+    let mut held: BTreeMap<u64, Held> = BTreeMap::new();
+    let mut boxes: BTreeMap<u64, Detections> = BTreeMap::new();
+    let mut pose_of: BTreeMap<u64, ActorPose> = BTreeMap::new();
+    let mut trail: Vec<(f64, f64)> = Vec::new();
+    let mut written = 0u64;
+    let mut newest = 0u64;
+    loop {
+        let go = match ws.wait_and_process_once_with_timeout(
+            |_| CallbackProgression::Continue,
+            Duration::from_millis(200),
+        ) {
+            Ok(iceoryx2::waitset::WaitSetRunResult::TerminationRequest) => false,
+            Ok(iceoryx2::waitset::WaitSetRunResult::Interrupt) => {
+                !crate::stages::termination_requested(&ws)
+            }
+            Ok(_) => true,
+            Err(e) => return Err(AnnotateError::WaitSet(format!("{e:?}"))),
+        };
+        frames.drain_events();
+        dets.drain_events();
+        poses.drain_events();
+        while let Ok(Some(f)) = frames.sub.receive() {
+            let h = *f.user_header();
+            if h.validate(f.payload().len()).is_err() {
+                continue;
+            }
+            let (w, hh, stride) = (h.width as usize, h.height as usize, h.stride as usize);
+            let mut rgb = Vec::with_capacity(w * hh * 3);
+            for row in 0..hh {
+                rgb.extend_from_slice(&f.payload()[row * stride..][..w * 3]);
+            }
+            newest = newest.max(h.meta.seq);
+            held.insert(
+                h.meta.seq,
+                Held {
+                    width: h.width,
+                    height: h.height,
+                    rgb,
+                },
+            );
+        }
+        while let Ok(Some(d)) = dets.sub.receive() {
+            boxes.insert(d.meta.seq, *d.payload());
+        }
+        while let Ok(Some(p)) = poses.sub.receive() {
+            pose_of.insert(p.meta.seq, *p.payload());
+        }
+        // Draw every frame whose pose arrived, or that waited long enough
+        // (no actor, or the pipeline dropped it); all of them at the end.
+        let ready: Vec<u64> = held
+            .keys()
+            .copied()
+            .filter(|s| !go || pose_of.contains_key(s) || s + WAIT_FRAMES <= newest)
+            .collect();
+        for seq in ready {
+            let Some(mut f) = held.remove(&seq) else {
+                continue;
+            };
+            let pose = pose_of.remove(&seq);
+            if let Some(p) = pose.filter(|p| p.status & pose_status::VALID != 0) {
+                trail.push((p.x, p.y));
+                if trail.len() > TRAIL {
+                    trail.remove(0);
+                }
+            }
+            let d = boxes.remove(&seq);
+            if let Err(e) = draw(
+                &mut f.rgb,
+                f.width,
+                f.height,
+                d.as_ref(),
+                pose.as_ref(),
+                &trail,
+            ) {
+                warn!(seq, error = %e, error_kind = "annotate", "cannot draw");
+                continue;
+            }
+            match write_png(dir, seq, f) {
+                Ok(_) => written += 1,
+                Err(e) => warn!(seq, error = %e, error_kind = "annotate", "cannot write"),
+            }
+        }
+        // Boxes and poses of frames never seen (or already drawn).
+        let oldest = held
+            .keys()
+            .next()
+            .copied()
+            .unwrap_or(newest.saturating_sub(WAIT_FRAMES));
+        boxes.retain(|s, _| *s + 2 * WAIT_FRAMES > oldest);
+        pose_of.retain(|s, _| *s + 2 * WAIT_FRAMES > oldest);
+        if !go {
+            break;
+        }
+    }
+    info!(written, dir = %dir.display(), "annotation stopped");
+    Ok(written)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use hde_shm_types::{Detection, PixelBox};
+
+    #[test]
+    fn boxes_arrows_and_the_path_are_painted_where_they_belong() {
+        let (w, h) = (320u32, 240u32);
+        let mut rgb = vec![0u8; (w * h * 3) as usize];
+        let mut d = Detections {
+            count: 2,
+            actor_index: 0,
+            actor_track_id: 1,
+            ..Default::default()
+        };
+        let rect = PixelBox {
+            x0: 40.0,
+            y0: 60.0,
+            x1: 80.0,
+            y1: 160.0,
+        };
+        d.boxes[0] = Detection {
+            rect,
+            class: 1,
+            score: 0.9,
+            track_id: 1,
+        };
+        d.boxes[1] = Detection {
+            rect: PixelBox {
+                x0: 150.0,
+                y0: 40.0,
+                x1: 190.0,
+                y1: 120.0,
+            },
+            class: 1,
+            score: 0.8,
+            track_id: 2,
+        };
+        let pose = ActorPose {
+            source_box: rect,
+            theta_image: std::f32::consts::FRAC_PI_2, // facing image up
+            x: 1.0,
+            y: 2.0,
+            status: pose_status::VALID,
+            ..Default::default()
+        };
+        let trail = [(0.0, 0.0), (1.0, 2.0)];
+        draw(&mut rgb, w, h, Some(&d), Some(&pose), &trail).unwrap();
+        let px = |x: u32, y: u32| {
+            let i = ((y * w + x) * 3) as usize;
+            [rgb[i], rgb[i + 1], rgb[i + 2]]
+        };
+        let yellow = [255, 230, 0];
+        // The actor's box edge (left side, mid-height) is yellow, the other
+        // track's is its own colour, the inside stays black.
+        assert_eq!(px(40, 110), yellow);
+        assert_eq!(px(150, 80), [255, 127, 14]);
+        assert_eq!(px(60, 110), [0, 0, 0]);
+        // The arrow leaves the foot (60, 160) upwards, not downwards.
+        assert_eq!(px(60, 130), yellow);
+        assert_eq!(px(60, 190), [0, 0, 0]);
+        // The inset sits in the bottom-right corner and is light; the
+        // bottom-left corner is untouched.
+        let light = |x0: u32| {
+            (x0..x0 + 60)
+                .flat_map(|x| (h - 70..h - 10).map(move |y| (x, y)))
+                .filter(|&(x, y)| px(x, y).iter().all(|&v| v > 150))
+                .count()
+        };
+        assert!(light(w - 75) > 60 * 60 / 2, "{}", light(w - 75));
+        assert_eq!(light(10), 0);
+    }
+}

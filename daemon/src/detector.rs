@@ -1,0 +1,588 @@
+//! The person / vehicle detector: SSD-MobileNetV2 (Open Images v4, 24
+//! classes) through ONNX Runtime, decoded as MediaPipe does.
+//!
+//! * **Input**: the frame stretched (no letterbox) to 300 × 300 with a
+//!   bilinear resize on pixel centres, RGB scaled to [−1, 1]; NHWC or NCHW,
+//!   whichever the model declares.
+//! * **Anchors**: MediaPipe's `SsdAnchorsCalculator` with the options of its
+//!   Open Images graph ([`AnchorOptions::default`]): 1917 anchors over six
+//!   feature maps.
+//! * **Box coder**: `(y, x, h, w)` offsets scaled by 10, 10, 5, 5, sizes
+//!   through `exp`, relative to each anchor.
+//! * **Scores**: sigmoid of each class's logit; per-class threshold and
+//!   non-maximum suppression.
+//!
+//! [`decode`] is pure and tested against anchors and boxes computed by hand;
+//! the whole detector is tested against an independent NumPy reference on
+//! a frame of the test video (`tests/fixtures/detector/`).
+
+use std::path::{Path, PathBuf};
+
+use hde_shm_types::{ActorClass, PixelBox};
+use ort::session::Session;
+use ort::value::{TensorElementType, TensorRef, ValueType};
+
+use crate::model::{environment, fnv1a, ModelError};
+use crate::tracker::Observation;
+
+/// Side of the square input the detector takes.
+pub const INPUT_SIZE: usize = 300;
+/// Open Images class index of "Person".
+pub const CLASS_PERSON: usize = 4;
+/// Open Images class index of "Car".
+pub const CLASS_CAR: usize = 23;
+/// Open Images class index of "Vehicle" (a broader class; not kept by
+/// default).
+pub const CLASS_VEHICLE: usize = 18;
+
+/// One anchor, normalised image coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Anchor {
+    /// Centre x in [0, 1].
+    pub x: f32,
+    /// Centre y in [0, 1].
+    pub y: f32,
+    /// Width.
+    pub w: f32,
+    /// Height.
+    pub h: f32,
+}
+
+/// Options of MediaPipe's `SsdAnchorsCalculator`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct AnchorOptions {
+    /// Smallest anchor scale.
+    pub min_scale: f32,
+    /// Largest anchor scale.
+    pub max_scale: f32,
+    /// Input side, pixels.
+    pub input_size: usize,
+    /// Anchor centre offset within a cell.
+    pub offset: f32,
+    /// Feature map strides, one per layer.
+    pub strides: Vec<usize>,
+    /// Aspect ratios of every layer but the lowest.
+    pub aspect_ratios: Vec<f32>,
+    /// The lowest layer has three fixed anchors (scale 0.1 at 1:1, and
+    /// 2:1, 1:2).
+    pub reduce_boxes_in_lowest_layer: bool,
+    /// Extra anchor between two scales with this aspect ratio (0 = none).
+    pub interpolated_scale_aspect_ratio: f32,
+}
+
+impl Default for AnchorOptions {
+    fn default() -> Self {
+        AnchorOptions {
+            min_scale: 0.2,
+            max_scale: 0.95,
+            input_size: INPUT_SIZE,
+            offset: 0.5,
+            strides: vec![16, 32, 64, 128, 256, 512],
+            aspect_ratios: vec![1.0, 2.0, 0.5, 3.0, 0.3333],
+            reduce_boxes_in_lowest_layer: true,
+            interpolated_scale_aspect_ratio: 1.0,
+        }
+    }
+}
+
+fn scale(o: &AnchorOptions, i: usize) -> f32 {
+    let n = o.strides.len();
+    if n == 1 {
+        0.5 * (o.min_scale + o.max_scale)
+    } else {
+        o.min_scale + (o.max_scale - o.min_scale) * i as f32 / (n - 1) as f32
+    }
+}
+
+/// The anchors, in the model's output order (layer, row, column, anchor).
+pub fn anchors(o: &AnchorOptions) -> Vec<Anchor> {
+    let mut out = Vec::new();
+    let mut layer = 0;
+    while layer < o.strides.len() {
+        let (mut ratios, mut scales) = (Vec::new(), Vec::new());
+        // Layers of the same stride share one feature map.
+        let mut last = layer;
+        while last < o.strides.len() && o.strides[last] == o.strides[layer] {
+            let s = scale(o, last);
+            if last == 0 && o.reduce_boxes_in_lowest_layer {
+                ratios.extend([1.0, 2.0, 0.5]);
+                scales.extend([0.1, s, s]);
+            } else {
+                for &r in &o.aspect_ratios {
+                    ratios.push(r);
+                    scales.push(s);
+                }
+                if o.interpolated_scale_aspect_ratio > 0.0 {
+                    let next = if last == o.strides.len() - 1 {
+                        1.0
+                    } else {
+                        scale(o, last + 1)
+                    };
+                    scales.push((s * next).sqrt());
+                    ratios.push(o.interpolated_scale_aspect_ratio);
+                }
+            }
+            last += 1;
+        }
+        let sizes: Vec<(f32, f32)> = ratios
+            .iter()
+            .zip(&scales)
+            .map(|(r, s)| (s * r.sqrt(), s / r.sqrt()))
+            .collect();
+        let cells = o.input_size.div_ceil(o.strides[layer]);
+        for y in 0..cells {
+            for x in 0..cells {
+                for &(w, h) in &sizes {
+                    out.push(Anchor {
+                        x: (x as f32 + o.offset) / cells as f32,
+                        y: (y as f32 + o.offset) / cells as f32,
+                        w,
+                        h,
+                    });
+                }
+            }
+        }
+        layer = last;
+    }
+    out
+}
+
+/// A decoded box in normalised coordinates.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RawDetection {
+    /// Open Images class index.
+    pub class: usize,
+    /// Sigmoid score.
+    pub score: f32,
+    /// `[x0, y0, x1, y1]` in [0, 1] (may reach outside).
+    pub rect: [f32; 4],
+}
+
+/// Decoding parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DecodeParams {
+    /// Classes kept (Open Images indices).
+    pub classes: Vec<usize>,
+    /// Smallest score kept.
+    pub min_score: f32,
+    /// NMS IoU threshold (per class).
+    pub nms_iou: f32,
+}
+
+fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + (-x).exp())
+}
+
+/// The box of anchor `a` for raw offsets `(y, x, h, w)`.
+pub fn decode_box(raw: &[f32], a: &Anchor) -> [f32; 4] {
+    let yc = raw[0] / 10.0 * a.h + a.y;
+    let xc = raw[1] / 10.0 * a.w + a.x;
+    let h = (raw[2] / 5.0).exp() * a.h;
+    let w = (raw[3] / 5.0).exp() * a.w;
+    [xc - 0.5 * w, yc - 0.5 * h, xc + 0.5 * w, yc + 0.5 * h]
+}
+
+fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = w * h;
+    let union = (a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter;
+    if union > 0.0 {
+        inter / union
+    } else {
+        0.0
+    }
+}
+
+/// Decodes raw boxes `[anchors × 4]` and class logits `[anchors × classes]`:
+/// threshold, then greedy per-class NMS. Sorted by class, then score
+/// (highest first). Non-finite values never produce a box.
+pub fn decode(
+    boxes: &[f32],
+    logits: &[f32],
+    num_classes: usize,
+    anchors: &[Anchor],
+    p: &DecodeParams,
+) -> Vec<RawDetection> {
+    let mut out = Vec::new();
+    let n = anchors
+        .len()
+        .min(boxes.len() / 4)
+        .min(logits.len() / num_classes.max(1));
+    for &class in &p.classes {
+        if class >= num_classes {
+            continue;
+        }
+        let mut cands: Vec<RawDetection> = (0..n)
+            .filter_map(|i| {
+                let score = sigmoid(logits[i * num_classes + class]);
+                if !(score >= p.min_score) {
+                    return None;
+                }
+                let rect = decode_box(&boxes[i * 4..i * 4 + 4], &anchors[i]);
+                (rect.iter().all(|v| v.is_finite()) && rect[2] > rect[0] && rect[3] > rect[1])
+                    .then_some(RawDetection { class, score, rect })
+            })
+            .collect();
+        cands.sort_by(|a, b| b.score.total_cmp(&a.score));
+        let mut kept: Vec<RawDetection> = Vec::new();
+        for c in cands {
+            if kept.iter().all(|k| iou(&k.rect, &c.rect) <= p.nms_iou) {
+                kept.push(c);
+            }
+        }
+        out.extend(kept);
+    }
+    out
+}
+
+/// Bilinear resize (pixel centres aligned, edge clamped) of an RGB8 frame
+/// to `INPUT_SIZE²`, scaled to [−1, 1], written NHWC or NCHW.
+pub fn preprocess(
+    data: &[u8],
+    width: usize,
+    height: usize,
+    stride: usize,
+    nchw: bool,
+    out: &mut [f32],
+) {
+    let n = INPUT_SIZE;
+    let taps = |len: usize| -> Vec<(usize, usize, f32)> {
+        (0..n)
+            .map(|i| {
+                let s = ((i as f32 + 0.5) * len as f32 / n as f32 - 0.5).max(0.0);
+                let i0 = (s.floor() as usize).min(len - 1);
+                let i1 = (i0 + 1).min(len - 1);
+                (i0, i1, s - i0 as f32)
+            })
+            .collect()
+    };
+    let (xs, ys) = (taps(width), taps(height));
+    for (oy, &(y0, y1, fy)) in ys.iter().enumerate() {
+        let (r0, r1) = (&data[y0 * stride..], &data[y1 * stride..]);
+        for (ox, &(x0, x1, fx)) in xs.iter().enumerate() {
+            for c in 0..3 {
+                let p = |r: &[u8], x: usize| f32::from(r[3 * x + c]);
+                let top = p(r0, x0) + fx * (p(r0, x1) - p(r0, x0));
+                let bot = p(r1, x0) + fx * (p(r1, x1) - p(r1, x0));
+                let v = (top + fy * (bot - top)) / 127.5 - 1.0;
+                let at = if nchw {
+                    c * n * n + oy * n + ox
+                } else {
+                    (oy * n + ox) * 3 + c
+                };
+                out[at] = v;
+            }
+        }
+    }
+}
+
+/// A loaded detector.
+pub struct Detector {
+    session: Session,
+    input: String,
+    nchw: bool,
+    boxes_out: String,
+    scores_out: String,
+    num_classes: usize,
+    anchors: Vec<Anchor>,
+    params: DecodeParams,
+    buf: Vec<f32>,
+    /// FNV-1a of the model file.
+    pub id: u64,
+    /// The file.
+    pub path: PathBuf,
+}
+
+/// Maps an hde class name to the Open Images index it keeps.
+pub fn class_index(name: &str) -> Option<usize> {
+    match name {
+        "person" => Some(CLASS_PERSON),
+        "car" => Some(CLASS_CAR),
+        _ => None,
+    }
+}
+
+fn actor_class(index: usize) -> ActorClass {
+    match index {
+        CLASS_PERSON => ActorClass::Person,
+        CLASS_CAR | CLASS_VEHICLE => ActorClass::Car,
+        _ => ActorClass::Unknown,
+    }
+}
+
+impl Detector {
+    /// Loads the model and works out its tensors: one float input of
+    /// `[1, 300, 300, 3]` or `[1, 3, 300, 300]`, and two outputs, the box
+    /// regressions `[1, anchors, 4]` and the class logits
+    /// `[1, anchors, classes]`.
+    pub fn load(
+        library: &Path,
+        path: &Path,
+        threads: usize,
+        params: DecodeParams,
+    ) -> Result<Detector, ModelError> {
+        let env = environment(library)?;
+        let bytes = std::fs::read(path).map_err(|e| ModelError::Read {
+            path: path.to_owned(),
+            reason: e.to_string(),
+        })?;
+        let load_err = |reason: String| ModelError::Load {
+            path: path.to_owned(),
+            reason,
+        };
+        let session = Session::builder(env)
+            .map_err(|e| load_err(e.to_string()))?
+            .with_intra_threads(threads)
+            .map_err(|e| load_err(e.to_string()))?
+            .with_inter_threads(1)
+            .map_err(|e| load_err(e.to_string()))?
+            .commit_from_memory(&bytes)
+            .map_err(|e| load_err(e.to_string()))?;
+        let shape = |t: &ValueType| -> Option<Vec<i64>> {
+            match t {
+                ValueType::Tensor {
+                    ty: TensorElementType::Float32,
+                    shape,
+                    ..
+                } => Some(shape.to_vec()),
+                _ => None,
+            }
+        };
+        let not_ssd =
+            |what: String| load_err(format!("not an SSD detector of the expected shape: {what}"));
+        let [input] = session.inputs() else {
+            return Err(not_ssd(format!("{} inputs", session.inputs().len())));
+        };
+        let s = INPUT_SIZE as i64;
+        let input_name = input.name().to_owned();
+        let nchw = match shape(input.dtype()).as_deref() {
+            Some([_, 3, h, w]) if *h == s && *w == s => true,
+            Some([_, h, w, 3]) if *h == s && *w == s => false,
+            other => return Err(not_ssd(format!("input `{}` is {other:?}", input.name()))),
+        };
+        let anchors = anchors(&AnchorOptions::default());
+        let (mut boxes_out, mut scores_out, mut num_classes) = (None, None, 0);
+        for o in session.outputs() {
+            match shape(o.dtype()).as_deref() {
+                Some([_, a, 4]) if *a == anchors.len() as i64 => {
+                    boxes_out = Some(o.name().to_owned())
+                }
+                Some([_, a, c]) if *a == anchors.len() as i64 && *c > 4 => {
+                    scores_out = Some(o.name().to_owned());
+                    num_classes = *c as usize;
+                }
+                other => return Err(not_ssd(format!("output `{}` is {other:?}", o.name()))),
+            }
+        }
+        let (Some(boxes_out), Some(scores_out)) = (boxes_out, scores_out) else {
+            return Err(not_ssd(format!(
+                "expected outputs [1, {n}, 4] and [1, {n}, classes]",
+                n = anchors.len()
+            )));
+        };
+        Ok(Detector {
+            session,
+            input: input_name,
+            nchw,
+            boxes_out,
+            scores_out,
+            num_classes,
+            anchors,
+            params,
+            buf: vec![0.0; 3 * INPUT_SIZE * INPUT_SIZE],
+            id: fnv1a(&bytes),
+            path: path.to_owned(),
+        })
+    }
+
+    /// Detects in an RGB8 frame (`stride` bytes per row); boxes in frame
+    /// pixels, clamped to the frame.
+    pub fn detect(
+        &mut self,
+        data: &[u8],
+        width: u32,
+        height: u32,
+        stride: usize,
+    ) -> Result<Vec<(RawDetection, Observation)>, ModelError> {
+        let (w, h) = (width as usize, height as usize);
+        if w == 0 || h == 0 || stride < 3 * w || data.len() < stride * (h - 1) + 3 * w {
+            return Err(ModelError::Run(format!(
+                "frame {width}x{height} with stride {stride} does not fit its {} bytes",
+                data.len()
+            )));
+        }
+        preprocess(data, w, h, stride, self.nchw, &mut self.buf);
+        let n = INPUT_SIZE;
+        let dims = if self.nchw {
+            [1, 3, n, n]
+        } else {
+            [1, n, n, 3]
+        };
+        let input = TensorRef::from_array_view((dims, &self.buf[..]))
+            .map_err(|e| ModelError::Run(e.to_string()))?;
+        let outputs = self
+            .session
+            .run(ort::inputs![self.input.as_str() => input])
+            .map_err(|e| ModelError::Run(e.to_string()))?;
+        let (_, boxes) = outputs[self.boxes_out.as_str()]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| ModelError::Run(e.to_string()))?;
+        let (_, logits) = outputs[self.scores_out.as_str()]
+            .try_extract_tensor::<f32>()
+            .map_err(|e| ModelError::Run(e.to_string()))?;
+        let raw = decode(boxes, logits, self.num_classes, &self.anchors, &self.params);
+        let (fw, fh) = (width as f32, height as f32);
+        Ok(raw
+            .into_iter()
+            .map(|d| {
+                let rect = PixelBox {
+                    x0: (d.rect[0] * fw).clamp(0.0, fw),
+                    y0: (d.rect[1] * fh).clamp(0.0, fh),
+                    x1: (d.rect[2] * fw).clamp(0.0, fw),
+                    y1: (d.rect[3] * fh).clamp(0.0, fh),
+                };
+                let obs = Observation {
+                    rect,
+                    class: actor_class(d.class),
+                    score: d.score,
+                };
+                (d, obs)
+            })
+            .collect())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_open_images_graph_has_1917_anchors() {
+        let a = anchors(&AnchorOptions::default());
+        assert_eq!(a.len(), 1917);
+        // Lowest layer, cell (0, 0): 0.1 at 1:1, then the layer's scale 0.2
+        // at 2:1 (wide) and 1:2.
+        let c = 0.5 / 19.0;
+        assert_eq!((a[0].x, a[0].y), (c, c));
+        assert!((a[0].w - 0.1).abs() < 1e-6 && (a[0].h - 0.1).abs() < 1e-6);
+        assert!(
+            (a[1].w - 0.2 * 2f32.sqrt()).abs() < 1e-6 && (a[1].h - 0.2 / 2f32.sqrt()).abs() < 1e-6
+        );
+        // Second layer starts at 3 × 19², scale 0.35, six anchors a cell;
+        // the sixth is the interpolated sqrt(0.35 × 0.5).
+        let b = &a[3 * 361..];
+        assert_eq!((b[0].x, b[0].y), (0.05, 0.05));
+        assert!((b[0].w - 0.35).abs() < 1e-6);
+        assert!((b[5].w - (0.35f32 * 0.5).sqrt()).abs() < 1e-6);
+        // The last anchor: the 1x1 map's centre, interpolated towards 1.0.
+        let z = a[1916];
+        assert_eq!((z.x, z.y), (0.5, 0.5));
+        assert!((z.w - 0.95f32.sqrt()).abs() < 1e-6);
+    }
+
+    #[test]
+    fn zero_offsets_give_the_anchor_and_the_coder_scales_apply() {
+        let a = Anchor {
+            x: 0.5,
+            y: 0.4,
+            w: 0.2,
+            h: 0.3,
+        };
+        let r = decode_box(&[0.0; 4], &a);
+        assert!((r[0] - 0.4).abs() < 1e-6 && (r[1] - 0.25).abs() < 1e-6);
+        assert!((r[2] - 0.6).abs() < 1e-6 && (r[3] - 0.55).abs() < 1e-6);
+        // y offset 10 moves by one anchor height; w offset 5 multiplies by e.
+        let r = decode_box(&[10.0, 0.0, 0.0, 5.0], &a);
+        assert!(((r[1] + r[3]) / 2.0 - 0.7).abs() < 1e-6);
+        assert!(((r[2] - r[0]) - 0.2 * std::f32::consts::E).abs() < 1e-5);
+    }
+
+    #[test]
+    fn decoding_thresholds_suppresses_per_class_and_ignores_garbage() {
+        let anchors = vec![
+            Anchor {
+                x: 0.5,
+                y: 0.5,
+                w: 0.2,
+                h: 0.2,
+            },
+            Anchor {
+                x: 0.51,
+                y: 0.5,
+                w: 0.2,
+                h: 0.2,
+            },
+            Anchor {
+                x: 0.1,
+                y: 0.1,
+                w: 0.1,
+                h: 0.1,
+            },
+            Anchor {
+                x: 0.8,
+                y: 0.8,
+                w: 0.1,
+                h: 0.1,
+            },
+        ];
+        let boxes = vec![0.0; 16];
+        let classes = 3;
+        let logit = |p: f32| (p / (1.0 - p)).ln();
+        #[rustfmt::skip]
+        let mut logits = vec![
+            -9.0, logit(0.9), logit(0.8), // two classes on one box
+            -9.0, logit(0.7), -9.0,       // overlaps anchor 0 in class 1
+            -9.0, logit(0.6), -9.0,       // separate
+            -9.0, logit(0.4), -9.0,       // under the threshold
+        ];
+        let p = DecodeParams {
+            classes: vec![1, 2],
+            min_score: 0.5,
+            nms_iou: 0.45,
+        };
+        let d = decode(&boxes, &logits, classes, &anchors, &p);
+        let got: Vec<(usize, f32)> = d
+            .iter()
+            .map(|d| (d.class, (d.score * 100.0).round()))
+            .collect();
+        assert_eq!(got, vec![(1, 90.0), (1, 60.0), (2, 80.0)]);
+        // NaN logits and boxes never produce a detection.
+        logits[4] = f32::NAN;
+        let mut bad = boxes.clone();
+        bad[8] = f32::INFINITY;
+        let d = decode(&bad, &logits, classes, &anchors, &p);
+        assert!(d.iter().all(|d| d.rect.iter().all(|v| v.is_finite())));
+        assert!(!d
+            .iter()
+            .any(|d| d.class == 1 && (d.score - 0.6).abs() < 1e-3));
+        // Short buffers are read only as far as they go.
+        assert!(decode(&boxes[..3], &logits, classes, &anchors, &p).is_empty());
+    }
+
+    #[test]
+    fn preprocessing_resizes_on_pixel_centres_and_scales_to_unit_range() {
+        // A 600-wide horizontal ramp halves exactly onto 300 columns.
+        let (w, h) = (600usize, 2usize);
+        let mut data = vec![0u8; w * h * 3];
+        for y in 0..h {
+            for x in 0..w {
+                let v = (x % 256) as u8;
+                data[(y * w + x) * 3..][..3].copy_from_slice(&[v, 0, 255]);
+            }
+        }
+        let mut out = vec![0.0; 3 * INPUT_SIZE * INPUT_SIZE];
+        preprocess(&data, w, h, w * 3, false, &mut out);
+        // Output column 10 samples x = 20.5: between 20 and 21.
+        let r = out[10 * 3];
+        assert!((r - (20.5 / 127.5 - 1.0)).abs() < 1e-5, "{r}");
+        assert_eq!(out[10 * 3 + 1], -1.0);
+        assert_eq!(out[10 * 3 + 2], 1.0);
+        let mut planar = vec![0.0; out.len()];
+        preprocess(&data, w, h, w * 3, true, &mut planar);
+        let n = INPUT_SIZE * INPUT_SIZE;
+        assert_eq!(planar[10], out[30]);
+        assert_eq!(planar[n + 10], out[31]);
+        assert_eq!(planar[2 * n + 10], out[32]);
+    }
+}
