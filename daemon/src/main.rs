@@ -274,7 +274,15 @@ fn run(args: RunArgs) -> Result<()> {
         cfg.source.looping = true;
     }
     cfg.validate("command line")?;
-    hde_daemon::source::SourceUri::parse(&cfg.source.uri)?;
+    // A recording that is not there fails here, before any stage starts.
+    match hde_daemon::source::SourceUri::parse(&cfg.source.uri)? {
+        hde_daemon::source::SourceUri::File(p) | hde_daemon::source::SourceUri::Images(p) => {
+            std::fs::metadata(&p).with_context(|| {
+                format!("source {}: cannot read {}", cfg.source.uri, p.display())
+            })?;
+        }
+        _ => {}
+    }
     // Fail before starting anything if the model or runtime is missing.
     let lib =
         hde_daemon::paths::ort_library(args.common.ort_lib.as_deref(), &cfg.model.ort_library)?;

@@ -72,6 +72,9 @@ pub struct Summary {
     pub pose_share: f64,
     /// How often the actor's track id changed between consecutive poses.
     pub track_switches: u64,
+    /// Frames the source itself lost or skipped before capture (gaps in a
+    /// stream's timestamps, undecodable images).
+    pub source_skipped: u64,
     /// Why the run ended early, when the source failed for good.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub source_error: Option<String>,
@@ -271,6 +274,7 @@ impl Recorder {
             acc_45: has_truth.then(|| round(self.within_45 as f64 / n, 4)),
             pose_share: round(self.poses as f64 / frames.max(1) as f64, 4),
             track_switches: self.track_switches,
+            source_skipped: 0,
             source_error: None,
         }
     }

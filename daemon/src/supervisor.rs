@@ -365,9 +365,15 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
             }
             if let Ok(Some(status)) = child.try_wait() {
                 stop_all(&mut procs, cfg);
+                let reason = if status.code() == Some(i32::from(crate::stages::SOURCE_FAILED_EXIT))
+                {
+                    format!("the source {} cannot be opened", cfg.source.uri)
+                } else {
+                    describe(status)
+                };
                 return Err(SupervisorError::Startup {
                     stage: stage.name(),
-                    reason: describe(status),
+                    reason,
                 });
             }
             if interrupted || t0.elapsed() > start_timeout {
@@ -623,6 +629,7 @@ fn supervise(opts: &RunOptions, notifier: &Notifier) -> Result<Summary, Supervis
     let dropped = unaccounted(&book, &rec);
     let mut summary = rec.summary(frames, restarts, dropped);
     summary.source_error = source_error;
+    summary.source_skipped = book.sum(Stage::Capture, |s| s.skipped);
     Ok(summary)
 }
 

@@ -38,6 +38,12 @@ pub struct GstSource {
     current: Option<gst::MappedBuffer<gst::buffer::Readable>>,
     size: Option<(u32, u32)>,
     frames: u64,
+    /// Presentation time of the last frame, ns.
+    last_pts: Option<u64>,
+    /// Frames missing from the stream (gaps in the presentation times: a
+    /// corrupt stretch of a file the decoder skipped, or frames a camera
+    /// dropped).
+    missing: u64,
 }
 
 impl GstSource {
@@ -95,6 +101,8 @@ impl GstSource {
             current: None,
             size: None,
             frames: 0,
+            last_pts: None,
+            missing: 0,
         })
     }
 
@@ -140,6 +148,7 @@ impl GstSource {
 
     fn rewind(&mut self) -> Result<(), OpenError> {
         info!(source = %self.uri, frames = self.frames, "end of stream; looping");
+        self.last_pts = None;
         self.pipeline
             .seek_simple(
                 gst::SeekFlags::FLUSH | gst::SeekFlags::KEY_UNIT,
@@ -153,7 +162,43 @@ impl GstSource {
     }
 }
 
+impl GstSource {
+    /// Counts frames missing before a buffer from its presentation time.
+    fn note_gap(
+        &mut self,
+        pts: Option<gst::ClockTime>,
+        duration: Option<gst::ClockTime>,
+        info: &gst_video::VideoInfo,
+    ) {
+        let Some(pts) = pts.map(gst::ClockTime::nseconds) else {
+            return;
+        };
+        let fps = info.fps();
+        let period = duration
+            .map(gst::ClockTime::nseconds)
+            .filter(|&d| d > 0)
+            .or_else(|| {
+                (fps.numer() > 0 && fps.denom() > 0)
+                    .then(|| 1_000_000_000 * fps.denom() as u64 / fps.numer() as u64)
+            });
+        if let (Some(last), Some(period)) = (self.last_pts, period) {
+            let gap = pts.saturating_sub(last);
+            // Half a frame of slack for rounded timestamps.
+            if gap > period + period / 2 {
+                let lost = (gap + period / 2) / period - 1;
+                self.missing += lost;
+                warn!(source = %self.uri, lost, after_frame = self.frames, total_missing = self.missing, error_kind = "frames_missing", "frames missing from the stream (corrupt or dropped by the source)");
+            }
+        }
+        self.last_pts = Some(pts);
+    }
+}
+
 impl FrameSource for GstSource {
+    fn skipped(&self) -> u64 {
+        self.missing
+    }
+
     fn next_frame(&mut self, timeout: Duration) -> Result<Next<'_>, OpenError> {
         self.current = None;
         if let Some(e) = self.bus_error() {
@@ -185,8 +230,9 @@ impl FrameSource for GstSource {
                 return Ok(Next::Pending);
             }
         };
+        let uri = self.uri.clone();
         let bad = |reason: String| OpenError::BadFrame {
-            uri: self.uri.clone(),
+            uri: uri.clone(),
             reason,
         };
         let caps = sample
@@ -208,6 +254,7 @@ impl FrameSource for GstSource {
         let buffer = sample
             .buffer_owned()
             .ok_or_else(|| bad("sample without buffer".into()))?;
+        self.note_gap(buffer.pts(), buffer.duration(), &info);
         let mapped = buffer
             .into_mapped_buffer_readable()
             .map_err(|_| bad("buffer cannot be mapped".into()))?;

@@ -1,0 +1,272 @@
+//! Real footage through the real pipeline: GStreamer capture, the SSD
+//! detector and tracker, crop, infer and raycast as separate processes; and
+//! what each source does when it is missing, malformed, changes size,
+//! stalls or is corrupt. The test video and the detector come from
+//! `make setup`.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Output, Stdio};
+use std::time::{Duration, Instant};
+
+use hde_integration_tests::{repo_root, wait_with_timeout, Instance};
+
+fn vtest() -> PathBuf {
+    let p = repo_root().join(".deps/media/vtest.avi");
+    assert!(
+        p.is_file(),
+        "{} is missing: run `make setup` (tools/fetch-vtest.sh)",
+        p.display()
+    );
+    p
+}
+
+fn vtest_config() -> String {
+    vtest();
+    std::fs::read_to_string(repo_root().join("deploy/vtest.toml")).expect("deploy/vtest.toml")
+}
+
+fn temp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hde-real-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// `hde run` to completion with stdout and stderr captured.
+fn run(inst: &Instance, args: &[&str]) -> Output {
+    let mut all = vec!["run", "--quiet"];
+    all.extend_from_slice(args);
+    inst.hde(&all)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .output()
+        .expect("start hde run")
+}
+
+fn summary(out: &Output) -> serde_json::Value {
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let last = stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(last).unwrap_or_else(|e| {
+        panic!(
+            "last line {last:?} is not JSON: {e}\nstderr:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    })
+}
+
+/// Width and height from a PNG's IHDR chunk.
+fn png_size(path: &Path) -> (u32, u32) {
+    let b = std::fs::read(path).unwrap();
+    assert_eq!(&b[1..4], b"PNG", "{} is not a PNG", path.display());
+    let be = |i: usize| u32::from_be_bytes([b[i], b[i + 1], b[i + 2], b[i + 3]]);
+    (be(16), be(20))
+}
+
+#[test]
+fn a_short_real_clip_gives_plausible_poses_through_every_stage_process() {
+    let inst = Instance::new("vtest", &vtest_config());
+    let ann = temp("annotate");
+    let mut planner = inst.client();
+    let mut child = inst
+        .hde(&[
+            "run",
+            "--quiet",
+            "--frames",
+            "40",
+            "--annotate",
+            ann.to_str().unwrap(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start hde run");
+    // Stderr is read on a thread so the run never blocks on a full pipe.
+    let mut stderr = child.stderr.take().unwrap();
+    let log = std::thread::spawn(move || {
+        let mut s = String::new();
+        let _ = stderr.read_to_string(&mut s);
+        s
+    });
+    let mut poses = Vec::new();
+    let t0 = Instant::now();
+    while child.try_wait().unwrap().is_none() && t0.elapsed() < Duration::from_secs(120) {
+        if let Some(p) = planner.wait_each(Duration::from_millis(100)).unwrap() {
+            poses.push(p);
+        }
+    }
+    let status = wait_with_timeout(&mut child, Duration::from_secs(30));
+    let log = log.join().unwrap();
+    assert!(status.success(), "hde run failed: {status}\n{log}");
+    let s = hde_integration_tests::last_json_line(&mut child);
+    assert!(log.contains("detector loaded"), "no detect stage:\n{log}");
+    assert_eq!(s["frames"], 40, "{s}");
+    assert_eq!(s["restarts"], 0, "{s}");
+    assert_eq!(s["dropped"], 0, "{s}");
+    // Someone walks in every frame of the clip's first seconds.
+    let n = s["poses"].as_u64().unwrap();
+    assert!(n >= 36, "only {n} poses of 40 frames: {s}");
+    assert!(s["track_switches"].as_u64().unwrap() <= 2, "{s}");
+    // The planner saw them too, each on the ground in front of the camera,
+    // 14 m (the bottom row) to 60 m (the buildings) away.
+    let valid: Vec<_> = poses.iter().filter(|p| p.is_valid()).collect();
+    assert!(
+        valid.len() as u64 >= n - 2,
+        "planner got {} valid poses",
+        valid.len()
+    );
+    for p in &valid {
+        let range = p.x.hypot(p.y);
+        assert!(
+            (14.0..60.0).contains(&range) && p.y > 10.0 && p.x.abs() < 25.0,
+            "implausible pose x {:.1} y {:.1} (seq {})",
+            p.x,
+            p.y,
+            p.meta.seq
+        );
+        assert!(p.theta_world.is_finite() && p.confidence > 0.0);
+    }
+    // One annotated picture per frame, at the video's size.
+    let mut pngs: Vec<PathBuf> = std::fs::read_dir(&ann)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .collect();
+    pngs.sort();
+    assert!(pngs.len() >= 38, "{} annotated frames", pngs.len());
+    assert_eq!(png_size(&pngs[0]), (768, 576));
+    let _ = std::fs::remove_dir_all(&ann);
+    drop(planner);
+    inst.assert_clean();
+}
+
+#[test]
+fn a_missing_video_file_ends_the_run_with_a_message_naming_it() {
+    let inst = Instance::new("nofile", "");
+    let out = run(
+        &inst,
+        &["--source", "file:no/such/clip.avi", "--frames", "10"],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("cannot read no/such/clip.avi"), "{err}");
+    // Refused before any stage started.
+    assert!(!err.contains("stage running"), "{err}");
+    inst.assert_clean();
+}
+
+#[test]
+fn a_video_file_that_breaks_after_the_start_ends_the_run_with_an_error() {
+    // Readable, so it passes the start-up check, but not a video: the
+    // capture stage fails and the supervisor does not restart it.
+    let dir = temp("notvideo");
+    let path = dir.join("clip.avi");
+    std::fs::write(&path, b"RIFF but not really a video ".repeat(1000)).unwrap();
+    let inst = Instance::new("notvideo", "[detect]\nmode = \"off\"\n");
+    let out = run(
+        &inst,
+        &[
+            "--source",
+            &format!("file:{}", path.display()),
+            "--frames",
+            "10",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("cannot be opened"), "{err}");
+    assert!(!err.contains("stage restarted"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+    inst.assert_clean();
+}
+
+#[test]
+fn a_bad_pipeline_string_ends_the_run_with_gstreamers_reason() {
+    let inst = Instance::new("badgst", "[detect]\nmode = \"off\"\n");
+    let out = run(
+        &inst,
+        &[
+            "--source",
+            "gst:nosuchelement42 ! fakesink",
+            "--frames",
+            "10",
+        ],
+    );
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success(), "{err}");
+    assert!(err.contains("nosuchelement42"), "{err}");
+    inst.assert_clean();
+}
+
+#[test]
+fn a_frame_size_change_mid_stream_reaches_every_stage_without_loss() {
+    // 15 frames at 320x240, then 15 at 640x480, through the detector.
+    let inst = Instance::new("caps", "[detect]\nmode = \"on\"\n");
+    let src = "gst:videotestsrc num-buffers=15 pattern=ball ! video/x-raw,width=640,height=480,framerate=30/1 ! c. \
+               videotestsrc num-buffers=15 pattern=ball ! video/x-raw,width=320,height=240,framerate=30/1 ! concat name=c";
+    let out = run(&inst, &["--source", src]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let s = summary(&out);
+    assert_eq!(s["frames"], 30, "{s}\n{err}");
+    // Every frame got its boxes (none: no one in a test pattern) from the
+    // detector across the change: nothing unaccounted for.
+    assert_eq!(s["dropped"], 0, "{s}\n{err}");
+    assert_eq!(s["restarts"], 0, "{s}");
+    assert!(err.contains("frame size changed"), "{err}");
+    assert!(!err.contains("bad_frame"), "{err}");
+    inst.assert_clean();
+}
+
+#[test]
+fn a_stalling_source_is_reported_and_the_run_goes_on() {
+    let inst = Instance::new(
+        "stall",
+        "[source]\nstall_timeout_ms = 300\n[detect]\nmode = \"off\"\n",
+    );
+    // A live source at one frame per second: each gap is a stall.
+    let src = "gst:videotestsrc is-live=true ! video/x-raw,width=64,height=48,framerate=1/1";
+    let out = run(&inst, &["--source", src, "--frames", "3"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    assert_eq!(summary(&out)["frames"], 3);
+    assert!(err.contains("the source stalled"), "{err}");
+    assert!(err.contains("the source resumed"), "{err}");
+    inst.assert_clean();
+}
+
+#[test]
+fn a_video_corrupt_in_the_middle_loses_only_the_corrupt_frames() {
+    // 300 kB of noise in the middle of the file.
+    let dir = temp("corrupt");
+    let mut bytes = std::fs::read(vtest()).unwrap();
+    let mid = bytes.len() / 2;
+    let mut x = 0x9e37_79b9_u32;
+    for b in &mut bytes[mid..mid + 300_000] {
+        x ^= x << 13;
+        x ^= x >> 17;
+        x ^= x << 5;
+        *b = x as u8;
+    }
+    let path = dir.join("corrupt.avi");
+    std::fs::write(&path, &bytes).unwrap();
+    let inst = Instance::new(
+        "corrupt",
+        "[source]\nrealtime = false\n[detect]\nmode = \"off\"\n",
+    );
+    let uri = format!("file:{}", path.display());
+    let out = run(&inst, &["--source", &uri]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let s = summary(&out);
+    let (frames, lost) = (
+        s["frames"].as_u64().unwrap(),
+        s["source_skipped"].as_u64().unwrap(),
+    );
+    // Every one of the 795 frames is either captured or counted missing.
+    assert!(lost > 0 && lost < 100, "{s}");
+    assert_eq!(frames + lost, 795, "{s}");
+    assert!(err.contains("frames missing from the stream"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+    inst.assert_clean();
+}
