@@ -270,3 +270,53 @@ fn a_video_corrupt_in_the_middle_loses_only_the_corrupt_frames() {
     let _ = std::fs::remove_dir_all(&dir);
     inst.assert_clean();
 }
+
+#[test]
+fn an_external_trackers_boxes_drive_the_pipeline_without_the_detector() {
+    // client/examples/external_tracker.rs, as documented: the same box on
+    // every frame of a test pattern, seen by a fixed camera.
+    let inst = Instance::new(
+        "external",
+        "[detect]\nmode = \"off\"\n[camera]\npose = \"static\"\n",
+    );
+    let mut tracker =
+        std::process::Command::new(hde_integration_tests::binary("examples/external_tracker"))
+            .args([
+                "--prefix",
+                &inst.prefix,
+                "--iceoryx2-prefix",
+                &inst.iox_prefix,
+            ])
+            .args(["--box", "100,60,140,200", "--count", "30"])
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start the example tracker (built by `cargo test` / `make build`)");
+    let src = "gst:videotestsrc num-buffers=30 ! video/x-raw,width=320,height=240,framerate=30/1";
+    // The tracker is subscribed to frames once it created `detections`.
+    let t0 = Instant::now();
+    let has_detections = || {
+        inst.remaining_services()
+            .iter()
+            .any(|s| s.ends_with("/detections"))
+    };
+    while !has_detections() && t0.elapsed() < Duration::from_secs(10) {
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let out = run(&inst, &["--source", src]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{err}");
+    let s = summary(&out);
+    assert_eq!(s["frames"], 30, "{s}");
+    assert_eq!(s["poses"], 30, "{s}\n{err}");
+    assert_eq!(s["dropped"], 0, "{s}");
+    assert!(!err.contains("detector loaded"), "the detector ran:\n{err}");
+    let status = wait_with_timeout(&mut tracker, Duration::from_secs(10));
+    let mut log = String::new();
+    let _ = tracker.stderr.take().unwrap().read_to_string(&mut log);
+    assert!(
+        status.success() && log.contains("published boxes for 30 frames"),
+        "{log}"
+    );
+    std::thread::sleep(Duration::from_millis(100));
+    inst.assert_clean();
+}

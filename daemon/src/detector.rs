@@ -216,7 +216,8 @@ pub fn decode(
         let mut cands: Vec<RawDetection> = (0..n)
             .filter_map(|i| {
                 let score = sigmoid(logits[i * num_classes + class]);
-                if !(score >= p.min_score) {
+                // NaN logits fail this too.
+                if score.is_nan() || score < p.min_score {
                     return None;
                 }
                 let rect = decode_box(&boxes[i * 4..i * 4 + 4], &anchors[i]);

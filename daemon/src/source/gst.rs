@@ -365,7 +365,7 @@ mod tests {
                 .map(|n| matches!(n, Next::Frame(_)))
         });
         let _ = std::fs::remove_dir_all(&dir);
-        let e = r.err().expect("no frame from a text file");
+        let e = r.expect_err("no frame from a text file");
         assert!(matches!(e, OpenError::Stream { .. }), "{e}");
     }
 }

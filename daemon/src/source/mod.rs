@@ -271,7 +271,7 @@ mod tests {
 
     #[test]
     fn raw_frames_are_checked_against_their_buffer() {
-        let data = vec![0u8; 10 * 4 * 3];
+        let data = [0u8; 10 * 4 * 3];
         let f = |w, h, stride, len| RawFrame {
             width: w,
             height: h,
