@@ -320,6 +320,7 @@ pub fn run(cfg: &Config, dir: &Path) -> Result<u64, AnnotateError> {
     let mut boxes: BTreeMap<u64, Detections> = BTreeMap::new();
     let mut pose_of: BTreeMap<u64, ActorPose> = BTreeMap::new();
     let mut trail: Vec<(f64, f64)> = Vec::new();
+    let mut trail_track = 0u64;
     let mut written = 0u64;
     let mut newest = 0u64;
     loop {
@@ -376,6 +377,11 @@ pub fn run(cfg: &Config, dir: &Path) -> Result<u64, AnnotateError> {
             };
             let pose = pose_of.remove(&seq);
             if let Some(p) = pose.filter(|p| p.status & pose_status::VALID != 0) {
+                // The path of the actor being filmed, not a mix of actors.
+                if p.track_id != trail_track {
+                    trail.clear();
+                    trail_track = p.track_id;
+                }
                 trail.push((p.x, p.y));
                 if trail.len() > TRAIL {
                     trail.remove(0);
@@ -471,7 +477,7 @@ mod tests {
         // track's is its own colour, the inside stays black.
         assert_eq!(px(40, 110), yellow);
         assert_eq!(px(150, 80), [255, 127, 14]);
-        assert_eq!(px(60, 110), [0, 0, 0]);
+        assert_eq!(px(50, 110), [0, 0, 0]);
         // The arrow leaves the foot (60, 160) upwards, not downwards.
         assert_eq!(px(60, 130), yellow);
         assert_eq!(px(60, 190), [0, 0, 0]);

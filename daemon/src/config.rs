@@ -928,12 +928,12 @@ mod tests {
         assert_eq!(
             message("[source]\nfps = 30.0\nfsp = 30\n"),
             "t.toml:3:1: unknown key `source.fsp`; the keys of [source] are \
-             `uri`, `fps`, `frames`, `source_id`"
+             `uri`, `fps`, `frames`, `source_id`, `loop`, `realtime`, `stall_timeout_ms`"
         );
         assert_eq!(
             message("\n[sauce]\n"),
             "t.toml:2:2: unknown key `sauce`; the top-level tables are `instance`, `source`, \
-             `synthetic`, `model`, `crop`, `raycast`, `supervisor`"
+             `synthetic`, `camera`, `detect`, `model`, `crop`, `raycast`, `supervisor`"
         );
     }
 
@@ -1015,5 +1015,46 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("synthetic.range_m"), "{e}");
+    }
+
+    #[test]
+    fn camera_and_detector_keys_are_checked() {
+        assert_eq!(
+            message("[detect]\nselect = \"tallest\"\n"),
+            "t.toml:2:1: `detect.select` = \"tallest\" is invalid: expected \"largest\", \"centre\", \
+             \"class:person\", \"class:car\" or \"track:ID\" (ID >= 1)"
+        );
+        assert_eq!(
+            message("[camera]\npose = \"moving\"\n"),
+            "t.toml:2:1: `camera.pose` = \"moving\" is invalid: expected \"static\" (this config's \
+             placement) or \"external\" (poses on camera_pose)"
+        );
+        assert!(message("[camera]\npitch_deg = 120\n").contains("`camera.pitch_deg` = 120"));
+        assert!(message("[camera]\nwidth = 640\n").contains("both 0 (the frames' size)"));
+        assert!(message("[detect]\nclasses = [\"dog\"]\n").contains("`detect.classes`"));
+        assert!(message("[detect]\nmin_score = 1.5\n").contains("0 < score < 1"));
+        assert!(message("[detect]\nmode = \"maybe\"\n").contains("`detect.mode`"));
+        assert!(message("[source]\nstall_timeout_ms = 0\n").contains("`source.stall_timeout_ms`"));
+        assert!(message("[detect]\nselect = \"track:0\"\n").contains("ID >= 1"));
+        // `loop` is the key's name in the file.
+        let c = Config::parse("[source]\nloop = true\n", "t.toml").unwrap();
+        assert!(c.source.looping);
+        assert_eq!(
+            parse_selection("track:7"),
+            Some(crate::tracker::Selection::TrackId(7))
+        );
+    }
+
+    #[test]
+    fn the_detector_runs_for_real_sources_unless_told() {
+        let mut c = Config::default();
+        assert!(!c.detect_enabled());
+        c.source.uri = "file:x.avi".into();
+        assert!(c.detect_enabled());
+        c.detect.mode = "off".into();
+        assert!(!c.detect_enabled());
+        c.source.uri = "synthetic".into();
+        c.detect.mode = "on".into();
+        assert!(c.detect_enabled());
     }
 }
