@@ -90,22 +90,26 @@ fn wait_valid(c: &mut PoseSubscriber, timeout: Duration) -> Option<hde_client::P
 }
 
 #[test]
-fn sources_of_later_releases_fail_with_a_clear_message() {
-    let inst = Instance::new("src", "");
-    for source in ["file:/nonexistent.avi", "gst:videotestsrc", "images:/tmp"] {
+fn unusable_sources_fail_with_a_clear_message() {
+    let inst = Instance::new("src", "[detect]\nmode = \"off\"\n");
+    let empty = std::env::temp_dir().join(format!("hde-no-images-{}", std::process::id()));
+    std::fs::create_dir_all(&empty).unwrap();
+    let empty_src = format!("images:{}", empty.display());
+    for (source, says) in [
+        ("ftp:x", "unknown source"),
+        ("file:", "needs an argument"),
+        ("images:/nonexistent-dir", "cannot read /nonexistent-dir"),
+        (empty_src.as_str(), "cannot be opened"),
+    ] {
         let out = inst
             .hde(&["run", "--frames", "10", "--source", source])
             .output()
             .unwrap();
         assert!(!out.status.success(), "{source} accepted");
         let err = String::from_utf8_lossy(&out.stderr);
-        assert!(err.contains("not yet supported"), "{source}: {err}");
+        assert!(err.contains(says), "{source}: {err}");
     }
-    let out = inst
-        .hde(&["run", "--frames", "10", "--source", "ftp:x"])
-        .output()
-        .unwrap();
-    assert!(String::from_utf8_lossy(&out.stderr).contains("unknown source"));
+    let _ = std::fs::remove_dir_all(&empty);
     inst.assert_clean();
 }
 

@@ -320,3 +320,81 @@ fn an_external_trackers_boxes_drive_the_pipeline_without_the_detector() {
     std::thread::sleep(Duration::from_millis(100));
     inst.assert_clean();
 }
+
+#[test]
+fn a_camera_faster_than_the_detector_still_gets_boxes_on_every_frame() {
+    use hde_shm_types::{open, Detections, ServiceNames, Stage, StageStats};
+    use iceoryx2::prelude::*;
+    // The test video resampled to 60 fps: the detector (about 20 ms a
+    // frame here) cannot detect them all.
+    let inst = Instance::new("fast", &vtest_config());
+    let names = ServiceNames::new(&inst.prefix).unwrap();
+    let node = NodeBuilder::new()
+        .config(&inst.iox_config())
+        .create::<ipc::Service>()
+        .unwrap();
+    let dets = open::pubsub::<Detections>(&node, &names.detections(), &open::DETECTIONS)
+        .unwrap()
+        .subscriber_builder()
+        .buffer_size(open::DETECTIONS.buffer)
+        .create()
+        .unwrap();
+    let stats = open::pubsub::<StageStats>(&node, &names.stats(), &open::STATS)
+        .unwrap()
+        .subscriber_builder()
+        .buffer_size(open::STATS.buffer)
+        .create()
+        .unwrap();
+    let src = format!(
+        "gst:filesrc location={} ! decodebin ! videorate ! video/x-raw,framerate=60/1",
+        vtest().display()
+    );
+    let mut child = inst
+        .hde(&["run", "--quiet", "--frames", "240", "--source", &src])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .unwrap();
+    let (mut seqs, mut with_tracks, mut coasted) = (Vec::new(), 0u64, 0u64);
+    let drain = |seqs: &mut Vec<u64>, with_tracks: &mut u64, coasted: &mut u64| {
+        while let Some(d) = dets.receive().unwrap() {
+            seqs.push(d.meta.seq);
+            *with_tracks += u64::from(d.count > 0);
+        }
+        while let Some(s) = stats.receive().unwrap() {
+            if s.stage == Stage::Detect as u32 {
+                *coasted = (*coasted).max(s.skipped);
+            }
+        }
+    };
+    let t0 = Instant::now();
+    while child.try_wait().unwrap().is_none() && t0.elapsed() < Duration::from_secs(120) {
+        drain(&mut seqs, &mut with_tracks, &mut coasted);
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    drain(&mut seqs, &mut with_tracks, &mut coasted);
+    let status = wait_with_timeout(&mut child, Duration::from_secs(30));
+    assert!(status.success());
+    let s = hde_integration_tests::last_json_line(&mut child);
+    assert_eq!(s["frames"], 240, "{s}");
+    eprintln!(
+        "60 fps: boxes for {} of 240 frames, {with_tracks} with tracks, {coasted} coasted; {s}",
+        seqs.len()
+    );
+    // Boxes for (nearly) every frame, in order, people in nearly all; some
+    // of them predicted by the tracker rather than detected.
+    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "out of order");
+    assert!(
+        seqs.len() >= 228,
+        "boxes for {} of 240 frames: {s}",
+        seqs.len()
+    );
+    assert!(
+        with_tracks as usize >= seqs.len() - 5,
+        "{with_tracks} with tracks"
+    );
+    assert!(coasted > 0, "the detector kept up with 60 fps?");
+    assert!(s["poses"].as_u64().unwrap() >= 220, "{s}");
+    drop((dets, stats, node));
+    inst.assert_clean();
+}
