@@ -8,7 +8,7 @@ ORT_DIR    := .deps/onnxruntime
 ORT_LIB    := $(ORT_DIR)/libonnxruntime.so.1.31.1
 HDE        := target/release/hde
 
-.PHONY: all setup build run test lint unit integration bench bench-quick chaos soak install uninstall clean distclean
+.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall clean distclean
 
 all: build
 
@@ -50,10 +50,18 @@ CHAOS_KILLS ?= 50
 chaos: build
 	HDE_CHAOS_KILLS=$(CHAOS_KILLS) $(CARGO) test --release -p hde-integration-tests --test chaos -- --nocapture
 
-## fuzz: the property-based fuzz targets (config text and documents, frame
-## headers + crops, box sets, camera poses, headings) with FUZZ_CASES each
-FUZZ_CASES ?= 1000000
-fuzz: setup
+## fuzz: coverage-guided cargo-fuzz targets in fuzz/ (config parser, detector
+## decoding, frame headers + crops + box sets, camera poses + headings) for
+## FUZZ_SECONDS each under AddressSanitizer, then the property-based targets
+## with FUZZ_CASES each
+FUZZ_SECONDS ?= 300
+FUZZ_CASES   ?= 1000000
+CARGO_FUZZ   := .deps/cargo/bin/cargo-fuzz
+$(CARGO_FUZZ):
+	$(CARGO) install --locked --root .deps/cargo cargo-fuzz --version 0.13.1
+
+fuzz: setup $(CARGO_FUZZ)
+	tools/fuzz.sh $(FUZZ_SECONDS)
 	PROPTEST_CASES=$(FUZZ_CASES) $(CARGO) test --release -p hde-daemon --test fuzz_inputs -- --nocapture
 
 ## soak: the pipeline at 60 fps for SOAK_MINUTES (default 60), sampled every
@@ -63,7 +71,7 @@ soak: build
 	target/release/hde-soak --minutes $(SOAK_MINUTES)
 
 ## bench: criterion kernels, then transport, inference and end-to-end runs;
-## regenerates benches/REPORT.md and its plots (about 12 minutes, 2 cores)
+## regenerates benches/REPORT.md and its plots (about 13 minutes, 2 cores)
 BENCH_OUT   := benches/results
 BENCH_MODELS := $(BENCH_OUT)/models/heading-a050-untrained.onnx $(BENCH_OUT)/models/heading-a100-untrained.onnx
 CRITERION   := CRITERION_HOME=$(CURDIR)/$(BENCH_OUT)/criterion
@@ -94,6 +102,8 @@ uninstall:
 lint:
 	$(CARGO) fmt --all -- --check
 	$(CARGO) clippy --release --workspace --all-targets -- -D warnings
+	$(CARGO) fmt --manifest-path fuzz/Cargo.toml -- --check
+	$(CARGO) clippy --release --manifest-path fuzz/Cargo.toml --target-dir target -- -D warnings
 
 clean:
 	$(CARGO) clean

@@ -177,6 +177,34 @@ fn another_prefix_puts_the_unit_in_etc_and_names_the_binary() {
     std::fs::remove_dir_all(&dest).unwrap();
 }
 
+/// `systemd-analyze verify` passes without a word on `unit`; returns its
+/// overall exposure from `systemd-analyze security`.
+fn verify_and_rate(unit: &Path) -> f64 {
+    let out = Command::new("systemd-analyze")
+        .arg("verify")
+        .arg(unit)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success() && out.stderr.is_empty(),
+        "systemd-analyze verify {}: {}",
+        unit.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let out = Command::new("systemd-analyze")
+        .args(["security", "--offline=yes", "--no-pager"])
+        .arg(unit)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&out.stdout);
+    text.lines()
+        .find_map(|l| l.split("Overall exposure level for ").nth(1))
+        .and_then(|r| r.split(':').nth(1))
+        .and_then(|r| r.split_whitespace().next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("no exposure level in:\n{text}"))
+}
+
 #[test]
 fn the_unit_passes_systemd_analyze_verify_and_security() {
     let have = Command::new("systemd-analyze")
@@ -202,30 +230,29 @@ fn the_unit_passes_systemd_analyze_verify_and_security() {
     std::fs::create_dir_all(&dir).unwrap();
     let path = dir.join("hde.service");
     std::fs::write(&path, unit).unwrap();
-    let out = Command::new("systemd-analyze")
-        .arg("verify")
-        .arg(&path)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success() && out.stderr.is_empty(),
-        "systemd-analyze verify: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let out = Command::new("systemd-analyze")
-        .args(["security", "--offline=yes", "--no-pager"])
-        .arg(&path)
-        .output()
-        .unwrap();
-    let text = String::from_utf8_lossy(&out.stdout);
-    let score: f64 = text
+    let exposure = verify_and_rate(&path);
+    eprintln!("systemd-analyze security: exposure {exposure}");
+    // systemd's bands: 0.8 is "SAFE", 1.6 "OK".
+    assert!(exposure < 1.0, "exposure {exposure}");
+    // The network-camera drop-in, merged into the unit as systemd would,
+    // still verifies and stays in the "OK" band.
+    let dropin =
+        std::fs::read_to_string(repo_root().join("deploy/hde-network-camera.conf")).unwrap();
+    let extra: String = dropin
         .lines()
-        .find_map(|l| l.split("Overall exposure level for hde.service:").nth(1))
-        .and_then(|r| r.split_whitespace().next())
-        .and_then(|s| s.parse().ok())
-        .unwrap_or_else(|| panic!("no exposure level in:\n{text}"));
-    eprintln!("systemd-analyze security: exposure {score}");
-    // systemd rates below 2.0 "SAFE" (below 5.0 "OK").
-    assert!(score < 2.0, "exposure {score}:\n{text}");
+        .filter(|l| !l.is_empty() && !l.starts_with('#') && *l != "[Service]")
+        .map(|l| format!("{l}\n"))
+        .collect();
+    let unit = std::fs::read_to_string(&path).unwrap();
+    assert!(unit.contains("\n[Install]"));
+    let net = dir.join("hde-net.service");
+    std::fs::write(
+        &net,
+        unit.replace("\n[Install]", &format!("\n{extra}[Install]")),
+    )
+    .unwrap();
+    let exposure = verify_and_rate(&net);
+    eprintln!("with the network-camera drop-in: exposure {exposure}");
+    assert!(exposure < 2.0, "exposure {exposure} with the drop-in");
     std::fs::remove_dir_all(&dest).unwrap();
 }

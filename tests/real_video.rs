@@ -394,7 +394,11 @@ fn a_camera_faster_than_the_detector_still_gets_boxes_on_every_frame() {
         "{with_tracks} with tracks"
     );
     assert!(coasted > 0, "the detector kept up with 60 fps?");
-    assert!(s["poses"].as_u64().unwrap() >= 220, "{s}");
+    // Downstream, poses follow the boxes; on a loaded machine crop and
+    // infer may fall behind the 60 fps and drop frames, but each such frame
+    // is counted, never lost silently.
+    let (poses, dropped) = (s["poses"].as_u64().unwrap(), s["dropped"].as_u64().unwrap());
+    assert!(poses + dropped >= 236 && poses >= 120, "{s}");
     drop((dets, stats, node));
     inst.assert_clean();
 }

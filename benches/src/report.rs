@@ -325,16 +325,22 @@ fn kernel(r: &Results, id: &str) -> Option<f64> {
 /// The headline figures, one line each (also quoted in the README).
 pub fn headline(r: &Results) -> Vec<String> {
     let mut v = Vec::new();
-    if let (Some(i), Some(s)) = (
-        hop(r, Transport::Iceoryx2, "720p", false),
-        hop(r, Transport::Socket, "720p", false),
-    ) {
-        v.push(format!(
-            "720p frame hop, full rate: iceoryx2 {:.1} µs vs Unix socket {:.0} µs median — **{:.0}× faster**",
-            i.latency_us.p50,
-            s.latency_us.p50,
-            s.latency_us.p50 / i.latency_us.p50
-        ));
+    if let Some(s) = hop(r, Transport::Socket, "720p", false) {
+        let socket = s.latency_us.p50;
+        if let Some(i) = hop(r, Transport::Iceoryx2, "720p", false) {
+            v.push(format!(
+                "720p frame hop, full rate: iceoryx2 {:.1} µs vs Unix socket {socket:.0} µs median — **{:.0}× faster**",
+                i.latency_us.p50,
+                socket / i.latency_us.p50
+            ));
+        }
+        if let Some(i) = hop(r, Transport::Iceoryx2HeaderOnly, "720p", false) {
+            v.push(format!(
+                "the same hop touching no page of the frame (as `crop` reads a frame: header and box only): iceoryx2 {:.1} µs — **{:.0}× faster** than the socket",
+                i.latency_us.p50,
+                socket / i.latency_us.p50
+            ));
+        }
     }
     for p in &r.pipeline {
         if let Some(m) = r.monolithic.iter().find(|m| m.fps == p.fps) {

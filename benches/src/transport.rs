@@ -39,6 +39,12 @@ const PAGE: usize = 4096;
 pub enum Transport {
     /// iceoryx2 pub-sub + event, zero-copy.
     Iceoryx2,
+    /// The same iceoryx2 hop with no page of the frame touched by either
+    /// side (only the header is written and read), as the crop stage reads
+    /// just the header and the box's pixels: the transport's own cost,
+    /// without the page faults and TLB misses of the frame's pages.
+    #[serde(rename = "iceoryx2-header-only")]
+    Iceoryx2HeaderOnly,
     /// Unix domain stream socket.
     Socket,
     /// One `memcpy` in one thread.
@@ -189,8 +195,9 @@ fn hops_of(
 ) -> Result<Vec<u64>, TransportError> {
     let bytes = width as usize * height as usize * 3;
     Ok(match transport {
-        Transport::Iceoryx2 => {
-            let lat = iceoryx2_hops((width, height), total, period, prefix);
+        Transport::Iceoryx2 | Transport::Iceoryx2HeaderOnly => {
+            let touch = transport == Transport::Iceoryx2;
+            let lat = iceoryx2_hops((width, height), total, period, prefix, touch);
             crate::measure::remove_domain(&config(prefix).instance.iceoryx2_prefix);
             lat?
         }
@@ -211,6 +218,7 @@ fn iceoryx2_hops(
     total: usize,
     period: Option<Duration>,
     prefix: &str,
+    touch: bool,
 ) -> Result<Vec<u64>, TransportError> {
     let bytes = width as usize * height as usize * 3;
     let cfg = config(prefix);
@@ -234,7 +242,9 @@ fn iceoryx2_hops(
                     .map_err(iox)?;
                 while let Some(sample) = input.sub.receive().map_err(iox)? {
                     let h = *sample.user_header();
-                    let _ = touch_read(sample.payload());
+                    if touch {
+                        let _ = touch_read(sample.payload());
+                    }
                     let now = monotonic_ns();
                     if h.meta.seq != lat.len() as u64 {
                         return Err(TransportError::Sequence {
@@ -269,7 +279,9 @@ fn iceoryx2_hops(
         // writes the frame in place, which `touch_write` stands in for.
         let payload: &mut [u8] =
             unsafe { &mut *(sample.payload_mut() as *mut [MaybeUninit<u8>] as *mut [u8]) };
-        touch_write(payload, seq as u8);
+        if touch {
+            touch_write(payload, seq as u8);
+        }
         let mut sample = unsafe { sample.assume_init() };
         *sample.user_header_mut() = FrameHeader {
             meta: FrameMeta {
@@ -374,7 +386,12 @@ mod tests {
 
     #[test]
     fn every_transport_delivers_every_frame_in_order() {
-        for t in [Transport::Iceoryx2, Transport::Socket, Transport::Memcpy] {
+        for t in [
+            Transport::Iceoryx2,
+            Transport::Iceoryx2HeaderOnly,
+            Transport::Socket,
+            Transport::Memcpy,
+        ] {
             let r = measure(t, "small", (64, 48), 20, 2, None, &prefix("a")).unwrap();
             assert_eq!(r.hops, 20);
             assert_eq!(r.latency_us.n, 20);

@@ -548,11 +548,17 @@ impl Config {
                 "1 ..= 64 threads",
             ));
         }
-        if d.classes.is_empty() || d.classes.iter().any(|c| c != "person" && c != "car") {
+        let repeated = d
+            .classes
+            .iter()
+            .enumerate()
+            .any(|(i, c)| d.classes[..i].contains(c));
+        if d.classes.is_empty() || repeated || d.classes.iter().any(|c| c != "person" && c != "car")
+        {
             return Err(bad(
                 "detect.classes",
                 format!("{:?}", d.classes),
-                "a non-empty list of \"person\" and \"car\"",
+                "a non-empty list of \"person\" and \"car\", each at most once",
             ));
         }
         if !(d.min_score.is_finite() && d.min_score > 0.0 && d.min_score < 1.0) {
@@ -1032,6 +1038,7 @@ mod tests {
         assert!(message("[camera]\npitch_deg = 120\n").contains("`camera.pitch_deg` = 120"));
         assert!(message("[camera]\nwidth = 640\n").contains("both 0 (the frames' size)"));
         assert!(message("[detect]\nclasses = [\"dog\"]\n").contains("`detect.classes`"));
+        assert!(message("[detect]\nclasses = [\"car\", \"car\"]\n").contains("each at most once"));
         assert!(message("[detect]\nmin_score = 1.5\n").contains("0 < score < 1"));
         assert!(message("[detect]\nmode = \"maybe\"\n").contains("`detect.mode`"));
         assert!(message("[source]\nstall_timeout_ms = 0\n").contains("`source.stall_timeout_ms`"));

@@ -182,7 +182,9 @@ pub fn decode_box(raw: &[f32], a: &Anchor) -> [f32; 4] {
     [xc - 0.5 * w, yc - 0.5 * h, xc + 0.5 * w, yc + 0.5 * h]
 }
 
-fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
+/// Intersection over union of two `[x0, y0, x1, y1]` boxes; 0 when the
+/// union is empty.
+pub fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
     let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
     let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
     let inter = w * h;
@@ -196,7 +198,8 @@ fn iou(a: &[f32; 4], b: &[f32; 4]) -> f32 {
 
 /// Decodes raw boxes `[anchors × 4]` and class logits `[anchors × classes]`:
 /// threshold, then greedy per-class NMS. Sorted by class, then score
-/// (highest first). Non-finite values never produce a box.
+/// (highest first). Non-finite values never produce a box; a class listed
+/// twice in `p.classes` is decoded once.
 pub fn decode(
     boxes: &[f32],
     logits: &[f32],
@@ -209,8 +212,8 @@ pub fn decode(
         .len()
         .min(boxes.len() / 4)
         .min(logits.len() / num_classes.max(1));
-    for &class in &p.classes {
-        if class >= num_classes {
+    for (i, &class) in p.classes.iter().enumerate() {
+        if class >= num_classes || p.classes[..i].contains(&class) {
             continue;
         }
         let mut cands: Vec<RawDetection> = (0..n)
@@ -559,6 +562,17 @@ mod tests {
             .any(|d| d.class == 1 && (d.score - 0.6).abs() < 1e-3));
         // Short buffers are read only as far as they go.
         assert!(decode(&boxes[..3], &logits, classes, &anchors, &p).is_empty());
+        // A class listed twice is decoded once (cargo fuzz found the
+        // duplicates this used to emit).
+        logits[4] = logit(0.9);
+        let twice = DecodeParams {
+            classes: vec![1, 1, 2],
+            ..p.clone()
+        };
+        assert_eq!(
+            decode(&boxes, &logits, classes, &anchors, &twice),
+            decode(&boxes, &logits, classes, &anchors, &p)
+        );
     }
 
     #[test]

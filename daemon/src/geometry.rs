@@ -83,7 +83,8 @@ impl CameraModel {
         let m = Matrix3::from_row_slice(&p.rotation);
         let orthogonality = (m * m.transpose() - Matrix3::identity()).norm();
         let det = m.determinant();
-        if orthogonality > 1e-6 || (det - 1.0).abs() > 1e-6 {
+        // Written so that a residual that overflowed to NaN fails too.
+        if !(orthogonality <= 1e-6 && (det - 1.0).abs() <= 1e-6) {
             return Err(CameraError::NotARotation { orthogonality, det });
         }
         Ok(CameraModel {
@@ -377,6 +378,15 @@ mod tests {
             Err(CameraError::NotARotation { .. })
         ));
         p.rotation = [1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0]; // reflection
+        assert!(matches!(
+            CameraModel::from_pose(&p),
+            Err(CameraError::NotARotation { .. })
+        ));
+        // Finite entries whose products overflow: R·Rᵀ − I is NaN, which
+        // once compared as "not above the tolerance" (found by cargo fuzz).
+        p.rotation = [
+            297.0, 7.7e49, 297.0, -5e187, 7.7e49, 297.0, 1.4e306, 1.4e306, 2e-118,
+        ];
         assert!(matches!(
             CameraModel::from_pose(&p),
             Err(CameraError::NotARotation { .. })

@@ -37,6 +37,10 @@ struct Cli {
     /// Length of the fixed-rate end-to-end runs, seconds.
     #[arg(long, default_value_t = 120.0)]
     seconds: f64,
+    /// Length of each monolithic baseline run, seconds (one thread, no
+    /// queues to overflow: its distribution settles sooner).
+    #[arg(long, default_value_t = 60.0)]
+    baseline_seconds: f64,
     /// Length of each rate-search run, seconds.
     #[arg(long, default_value_t = 8.0)]
     search_seconds: f64,
@@ -79,7 +83,12 @@ fn main() -> Result<()> {
             (Some(Duration::from_micros(33_333)), cli.paced_hops),
         ] {
             let rs = transport::measure_interleaved(
-                &[Transport::Iceoryx2, Transport::Socket, Transport::Memcpy],
+                &[
+                    Transport::Iceoryx2,
+                    Transport::Iceoryx2HeaderOnly,
+                    Transport::Socket,
+                    Transport::Memcpy,
+                ],
                 label,
                 size,
                 hops,
@@ -143,7 +152,8 @@ fn main() -> Result<()> {
             Err(e) if cli.keep_going => failures.push(format!("pipeline {fps} fps: {e}")),
             Err(e) => return Err(e).context(format!("pipeline at {fps} fps")),
         }
-        let m = e2e::monolithic(&o, &ort, &model)
+        let b = opts(fps, cli.baseline_seconds.min(cli.seconds), k);
+        let m = e2e::monolithic(&b, &ort, &model)
             .with_context(|| format!("monolithic at {fps} fps"))?;
         eprintln!(
             "monolithic {fps} fps: p50 {:.0} µs p99 {:.0} µs",
@@ -218,7 +228,7 @@ fn write(out: &Path, r: &Results, failures: &[String]) -> Result<()> {
     let analysis = std::fs::read_to_string(out.join("analysis.md")).unwrap_or_default();
     let mut md = report::markdown(
         r,
-        "make bench        # criterion kernels, then hde-bench all (about 12 minutes)\n\
+        "make bench        # criterion kernels, then hde-bench all (about 13 minutes)\n\
          make bench-quick  # the same with short runs, to check the harness",
         &analysis,
     );
