@@ -22,7 +22,7 @@ use hde_shm_types::{ActorClass, PixelBox};
 use ort::session::Session;
 use ort::value::{TensorElementType, TensorRef, ValueType};
 
-use crate::model::{environment, fnv1a, ModelError};
+use crate::model::{open_session, ModelError};
 use crate::tracker::Observation;
 
 /// Side of the square input the detector takes.
@@ -326,23 +326,11 @@ impl Detector {
         threads: usize,
         params: DecodeParams,
     ) -> Result<Detector, ModelError> {
-        let env = environment(library)?;
-        let bytes = std::fs::read(path).map_err(|e| ModelError::Read {
-            path: path.to_owned(),
-            reason: e.to_string(),
-        })?;
+        let (session, id) = open_session(library, path, threads)?;
         let load_err = |reason: String| ModelError::Load {
             path: path.to_owned(),
             reason,
         };
-        let session = Session::builder(env)
-            .map_err(|e| load_err(e.to_string()))?
-            .with_intra_threads(threads)
-            .map_err(|e| load_err(e.to_string()))?
-            .with_inter_threads(1)
-            .map_err(|e| load_err(e.to_string()))?
-            .commit_from_memory(&bytes)
-            .map_err(|e| load_err(e.to_string()))?;
         let shape = |t: &ValueType| -> Option<Vec<i64>> {
             match t {
                 ValueType::Tensor {
@@ -395,7 +383,7 @@ impl Detector {
             anchors,
             params,
             buf: vec![0.0; 3 * INPUT_SIZE * INPUT_SIZE],
-            id: fnv1a(&bytes),
+            id,
             path: path.to_owned(),
         })
     }

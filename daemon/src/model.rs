@@ -168,6 +168,34 @@ pub struct HeadingModel {
     pub path: PathBuf,
 }
 
+/// Reads the model at `path` and opens an ONNX Runtime session on it with
+/// `threads` intra-op threads (and one inter-op thread); returns the session
+/// and the model's id (FNV-1a of its bytes).
+pub(crate) fn open_session(
+    library: &Path,
+    path: &Path,
+    threads: usize,
+) -> Result<(Session, u64), ModelError> {
+    let env = environment(library)?;
+    let bytes = std::fs::read(path).map_err(|e| ModelError::Read {
+        path: path.to_owned(),
+        reason: e.to_string(),
+    })?;
+    let load_err = |reason: String| ModelError::Load {
+        path: path.to_owned(),
+        reason,
+    };
+    let session = Session::builder(env)
+        .map_err(|e| load_err(e.to_string()))?
+        .with_intra_threads(threads)
+        .map_err(|e| load_err(e.to_string()))?
+        .with_inter_threads(1)
+        .map_err(|e| load_err(e.to_string()))?
+        .commit_from_memory(&bytes)
+        .map_err(|e| load_err(e.to_string()))?;
+    Ok((session, fnv1a(&bytes)))
+}
+
 /// 64-bit FNV-1a.
 pub fn fnv1a(bytes: &[u8]) -> u64 {
     bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
@@ -179,30 +207,14 @@ impl HeadingModel {
     /// Loads `path` with ONNX Runtime (loaded from `library`) and checks the
     /// contract.
     pub fn load(library: &Path, path: &Path, threads: usize) -> Result<HeadingModel, ModelError> {
-        let env = environment(library)?;
-        let bytes = std::fs::read(path).map_err(|e| ModelError::Read {
-            path: path.to_owned(),
-            reason: e.to_string(),
-        })?;
-        let load_err = |reason: String| ModelError::Load {
-            path: path.to_owned(),
-            reason,
-        };
-        let session = Session::builder(env)
-            .map_err(|e| load_err(e.to_string()))?
-            .with_intra_threads(threads)
-            .map_err(|e| load_err(e.to_string()))?
-            .with_inter_threads(1)
-            .map_err(|e| load_err(e.to_string()))?
-            .commit_from_memory(&bytes)
-            .map_err(|e| load_err(e.to_string()))?;
+        let (session, id) = open_session(library, path, threads)?;
         Self::check_contract(&session).map_err(|mismatch| ModelError::Contract {
             path: path.to_owned(),
             mismatch,
         })?;
         Ok(HeadingModel {
             session,
-            id: fnv1a(&bytes),
+            id,
             path: path.to_owned(),
         })
     }
