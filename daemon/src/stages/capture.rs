@@ -28,7 +28,7 @@ use super::{
     publish_err, wait_once, waitset, ws_err, StageCtx, StageError, StageExit, STATS_PERIOD,
 };
 use crate::config::{self, Config};
-use crate::ipc::{self, StatsReporter};
+use crate::ipc::{self, StatsReporter, Svc};
 use crate::source::{self, FrameSource, Next, OpenError, RawFrame, SourceOptions, SourceUri};
 
 /// Runs the capture stage until a signal, the frame limit or the end of
@@ -88,14 +88,7 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
         let due = epoch + index * period_ns;
         let now = monotonic_ns();
         if now < due {
-            let keep_going = wait_once(&ws, Duration::from_nanos(due - now), |id| {
-                if id.has_event_from(&tick) {
-                    stats.publish(StageState::Running);
-                }
-                CallbackProgression::Continue
-            })?;
-            if !keep_going {
-                stats.publish(StageState::Stopping);
+            if !idle(&ws, &tick, &mut stats, Duration::from_nanos(due - now))? {
                 return Ok(StageExit::Signalled);
             }
             continue;
@@ -264,6 +257,27 @@ fn publish_pose(
 /// The first `seq` of a capture process: 0 for the first one, and for a
 /// restarted one the index on the timeline at `fps` since the run's epoch,
 /// so sequence numbers never repeat within a run.
+/// Sleeps up to `timeout` for the stats tick (publishing the stats on it)
+/// or a stop request; `false` once a stop was requested (after publishing
+/// `Stopping`).
+fn idle(
+    ws: &WaitSet<Svc>,
+    tick: &WaitSetGuard<'_, '_, Svc>,
+    stats: &mut StatsReporter,
+    timeout: Duration,
+) -> Result<bool, StageError> {
+    let keep_going = wait_once(ws, timeout, |id| {
+        if id.has_event_from(tick) {
+            stats.publish(StageState::Running);
+        }
+        CallbackProgression::Continue
+    })?;
+    if !keep_going {
+        stats.publish(StageState::Stopping);
+    }
+    Ok(keep_going)
+}
+
 fn first_seq(epoch_ns: Option<u64>, now: u64, fps: f64) -> (u64, u64) {
     let period_ns = (1e9 / fps).round().max(1.0) as u64;
     let epoch = epoch_ns.filter(|&e| e <= now).unwrap_or(now);
@@ -356,14 +370,7 @@ fn run_real(cfg: &Config, uri: &SourceUri, epoch_ns: Option<u64>) -> Result<Stag
             return Ok(StageExit::SourceFinished);
         }
         // A stop request, and the stats tick, without sleeping.
-        let keep_going = wait_once(&ws, Duration::ZERO, |id| {
-            if id.has_event_from(&tick) {
-                stats.publish(StageState::Running);
-            }
-            CallbackProgression::Continue
-        })?;
-        if !keep_going {
-            stats.publish(StageState::Stopping);
+        if !idle(&ws, &tick, &mut stats, Duration::ZERO)? {
             return Ok(StageExit::Signalled);
         }
         stats.stats.skipped = src.skipped();
