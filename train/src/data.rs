@@ -98,7 +98,8 @@ pub struct Dataset {
     pub crops: Vec<Crop>,
 }
 
-fn class_name(c: Class) -> &'static str {
+/// The index's name of a class.
+pub fn class_name(c: Class) -> &'static str {
     match c {
         1 => "person",
         2 => "car",

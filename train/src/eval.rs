@@ -113,12 +113,13 @@ pub fn evaluate_burn(model: &HeadingNet, data: &Dataset, device: &Device) -> Met
     metrics(data, &preds)
 }
 
-/// Evaluates an exported ONNX model through ONNX Runtime, the daemon's path.
-pub fn evaluate_onnx(
+/// Predictions of an exported ONNX model through ONNX Runtime (the
+/// daemon's path) for the labeled crops of `data`, in order.
+pub fn predict_onnx(
     ort_library: &Path,
     model: &Path,
     data: &Dataset,
-) -> Result<Metrics, hde_daemon::model::ModelError> {
+) -> Result<Vec<[f32; 2]>, hde_daemon::model::ModelError> {
     let mut m = hde_daemon::model::HeadingModel::load(ort_library, model, 2)?;
     let mut preds = Vec::new();
     let mut x = Vec::new();
@@ -127,5 +128,124 @@ pub fn evaluate_onnx(
         push_tensor(&mut x, &c.pixels, Augment::NONE);
         preds.push(m.run(&x)?);
     }
-    Ok(metrics(data, &preds))
+    Ok(preds)
+}
+
+/// Evaluates an exported ONNX model through ONNX Runtime, the daemon's path.
+pub fn evaluate_onnx(
+    ort_library: &Path,
+    model: &Path,
+    data: &Dataset,
+) -> Result<Metrics, hde_daemon::model::ModelError> {
+    Ok(metrics(data, &predict_onnx(ort_library, model, data)?))
+}
+
+/// How one sequence fared: where a model's errors come from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SequenceMetrics {
+    /// Sequence id.
+    pub sequence: u32,
+    /// Class of its actor.
+    pub class: String,
+    /// Labeled crops.
+    pub n: usize,
+    /// Share within π/8.
+    pub acc_22_5: f64,
+    /// Share off by more than 135° (front and back confused).
+    pub flips: f64,
+    /// Median absolute error, degrees.
+    pub median_deg: f64,
+}
+
+/// Per-sequence breakdown of predictions `(cos, sin)` for the labeled crops
+/// of `data`, in order (as [`metrics`] takes them).
+pub fn per_sequence(data: &Dataset, preds: &[[f32; 2]]) -> Vec<SequenceMetrics> {
+    let mut out: Vec<(SequenceMetrics, Vec<f64>)> = Vec::new();
+    for (c, p) in data.crops.iter().filter(|c| c.theta.is_some()).zip(preds) {
+        let t = f64::from(c.theta.unwrap_or_default());
+        let d = hde_scene::wrap_angle(f64::from(p[1]).atan2(f64::from(p[0])) - t)
+            .abs()
+            .to_degrees();
+        match out.last_mut() {
+            Some((m, errs)) if m.sequence == c.sequence => errs.push(d),
+            _ => out.push((
+                SequenceMetrics {
+                    sequence: c.sequence,
+                    class: crate::data::class_name(c.class).to_owned(),
+                    n: 0,
+                    acc_22_5: 0.0,
+                    flips: 0.0,
+                    median_deg: 0.0,
+                },
+                vec![d],
+            )),
+        }
+    }
+    out.into_iter()
+        .map(|(mut m, mut errs)| {
+            errs.sort_by(f64::total_cmp);
+            let n = errs.len();
+            m.n = n;
+            m.acc_22_5 = errs.iter().filter(|&&e| e < 22.5).count() as f64 / n as f64;
+            m.flips = errs.iter().filter(|&&e| e > 135.0).count() as f64 / n as f64;
+            m.median_deg = if n % 2 == 1 {
+                errs[n / 2]
+            } else {
+                0.5 * (errs[n / 2 - 1] + errs[n / 2])
+            };
+            m
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::Crop;
+
+    fn crop(sequence: u32, class: u8, theta: Option<f32>) -> Crop {
+        Crop {
+            pixels: Vec::new(),
+            theta,
+            class,
+            sequence,
+            frame: 0,
+        }
+    }
+
+    #[test]
+    fn per_sequence_counts_hits_flips_and_medians_of_each_sequence() {
+        let data = Dataset {
+            crops: vec![
+                crop(0, 1, Some(0.0)),
+                crop(0, 1, None), // unlabeled: not scored, not in preds
+                crop(0, 1, Some(0.0)),
+                crop(0, 1, Some(0.0)),
+                crop(3, 2, Some(1.0)),
+                crop(3, 2, Some(1.0)),
+            ],
+        };
+        let at = |deg: f64| {
+            let r = deg.to_radians();
+            [r.cos() as f32, r.sin() as f32]
+        };
+        let car = |off: f64| at(1.0f64.to_degrees() + off);
+        // Person: 10° off, a flip (170°), 40° off; car: 5° and −60° off.
+        let preds = [at(10.0), at(170.0), at(-40.0), car(5.0), car(-60.0)];
+        let s = per_sequence(&data, &preds);
+        assert_eq!(s.len(), 2);
+        assert_eq!(
+            (s[0].sequence, s[0].class.as_str(), s[0].n),
+            (0, "person", 3)
+        );
+        assert!((s[0].acc_22_5 - 1.0 / 3.0).abs() < 1e-9);
+        assert!((s[0].flips - 1.0 / 3.0).abs() < 1e-9);
+        assert!((s[0].median_deg - 40.0).abs() < 1e-3, "{}", s[0].median_deg);
+        assert_eq!((s[1].sequence, s[1].class.as_str(), s[1].n), (3, "car", 2));
+        assert!((s[1].acc_22_5 - 0.5).abs() < 1e-9 && s[1].flips == 0.0);
+        assert!((s[1].median_deg - 32.5).abs() < 1e-3, "{}", s[1].median_deg);
+        // The same predictions through the class metrics agree on the hits.
+        let m = metrics(&data, &preds);
+        assert!((m.all.acc_22_5 - 2.0 / 5.0).abs() < 1e-9);
+    }
 }

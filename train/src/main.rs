@@ -171,6 +171,10 @@ struct EvalArgs {
     /// libonnxruntime.so (default: the daemon's search order).
     #[arg(long)]
     ort_lib: Option<PathBuf>,
+    /// Also print each sequence's accuracy, share of front/back flips
+    /// (errors > 135°) and median error: where the errors come from.
+    #[arg(long)]
+    per_sequence: bool,
 }
 
 fn bar(len: u64, what: &str) -> ProgressBar {
@@ -291,7 +295,16 @@ fn train(a: TrainArgs) -> Result<()> {
 fn eval(a: EvalArgs) -> Result<()> {
     let data = load(&a.data)?;
     let lib = hde_daemon::paths::ort_library(a.ort_lib.as_deref(), "")?;
-    let m = hde_train::eval::evaluate_onnx(&lib, &a.model, &data)?;
+    let preds = hde_train::eval::predict_onnx(&lib, &a.model, &data)?;
+    let m = hde_train::eval::metrics(&data, &preds);
+    if a.per_sequence {
+        for s in hde_train::eval::per_sequence(&data, &preds) {
+            eprintln!(
+                "sequence {:5} {:6}  n {:3}  acc<22.5 {:.2}  flips {:.2}  median {:5.1} deg",
+                s.sequence, s.class, s.n, s.acc_22_5, s.flips, s.median_deg
+            );
+        }
+    }
     for (name, c) in [("all", &m.all), ("person", &m.person), ("car", &m.car)] {
         eprintln!(
             "{name:6}  n {:5}  MSE {:.4}  AngleDiff {:.4} rad ({:.1} deg)  acc<22.5 {:.3}  acc<45 {:.3}",
