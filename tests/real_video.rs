@@ -355,24 +355,26 @@ fn a_camera_faster_than_the_detector_still_gets_boxes_on_every_frame() {
         .stderr(Stdio::inherit())
         .spawn()
         .unwrap();
-    let (mut seqs, mut with_tracks, mut coasted) = (Vec::new(), 0u64, 0u64);
-    let drain = |seqs: &mut Vec<u64>, with_tracks: &mut u64, coasted: &mut u64| {
-        while let Some(d) = dets.receive().unwrap() {
-            seqs.push(d.meta.seq);
-            *with_tracks += u64::from(d.count > 0);
-        }
-        while let Some(s) = stats.receive().unwrap() {
-            if s.stage == Stage::Detect as u32 {
-                *coasted = (*coasted).max(s.skipped);
+    let (mut seqs, mut with_tracks, mut with_actor, mut coasted) = (Vec::new(), 0u64, 0u64, 0u64);
+    let drain =
+        |seqs: &mut Vec<u64>, with_tracks: &mut u64, with_actor: &mut u64, coasted: &mut u64| {
+            while let Some(d) = dets.receive().unwrap() {
+                seqs.push(d.meta.seq);
+                *with_tracks += u64::from(d.count > 0);
+                *with_actor += u64::from(matches!(d.chosen(), Ok(Some(_))));
             }
-        }
-    };
+            while let Some(s) = stats.receive().unwrap() {
+                if s.stage == Stage::Detect as u32 {
+                    *coasted = (*coasted).max(s.skipped);
+                }
+            }
+        };
     let t0 = Instant::now();
     while child.try_wait().unwrap().is_none() && t0.elapsed() < Duration::from_secs(120) {
-        drain(&mut seqs, &mut with_tracks, &mut coasted);
+        drain(&mut seqs, &mut with_tracks, &mut with_actor, &mut coasted);
         std::thread::sleep(Duration::from_millis(5));
     }
-    drain(&mut seqs, &mut with_tracks, &mut coasted);
+    drain(&mut seqs, &mut with_tracks, &mut with_actor, &mut coasted);
     let status = wait_with_timeout(&mut child, Duration::from_secs(30));
     assert!(status.success());
     let s = hde_integration_tests::last_json_line(&mut child);
@@ -394,11 +396,19 @@ fn a_camera_faster_than_the_detector_still_gets_boxes_on_every_frame() {
         "{with_tracks} with tracks"
     );
     assert!(coasted > 0, "the detector kept up with 60 fps?");
-    // Downstream, poses follow the boxes; on a loaded machine crop and
-    // infer may fall behind the 60 fps and drop frames, but each such frame
-    // is counted, never lost silently.
+    // Downstream, every frame with a chosen actor becomes a pose or, when a
+    // loaded machine lets crop and infer fall behind the 60 fps, a counted
+    // drop: none is lost silently. Even with both cores taken by another job
+    // (seen once: 186 poses, 53 dropped) most frames still become poses.
     let (poses, dropped) = (s["poses"].as_u64().unwrap(), s["dropped"].as_u64().unwrap());
-    assert!(poses + dropped >= 236 && poses >= 120, "{s}");
+    assert!(
+        poses + dropped >= with_actor,
+        "{with_actor} frames with an actor: {s}"
+    );
+    assert!(
+        poses * 2 >= with_actor,
+        "{with_actor} frames with an actor: {s}"
+    );
     drop((dets, stats, node));
     inst.assert_clean();
 }

@@ -48,11 +48,17 @@ struct Acc {
     a4: usize,
 }
 
+/// Absolute angular difference, radians in [0, π], between the heading of
+/// a prediction `(cos, sin)` and θ.
+fn angle_error(pred: [f32; 2], theta: f32) -> f64 {
+    hde_scene::wrap_angle((pred[1] as f64).atan2(pred[0] as f64) - theta as f64).abs()
+}
+
 impl Acc {
     fn add(&mut self, pred: [f32; 2], theta: f32) {
         let (c, s) = (theta.cos() as f64, theta.sin() as f64);
         self.se += 0.5 * ((pred[0] as f64 - c).powi(2) + (pred[1] as f64 - s).powi(2));
-        let d = hde_scene::wrap_angle((pred[1] as f64).atan2(pred[0] as f64) - theta as f64).abs();
+        let d = angle_error(pred, theta);
         self.ad += d;
         self.a8 += (d < std::f64::consts::FRAC_PI_8) as usize;
         self.a4 += (d < std::f64::consts::FRAC_PI_4) as usize;
@@ -160,40 +166,34 @@ pub struct SequenceMetrics {
 /// Per-sequence breakdown of predictions `(cos, sin)` for the labeled crops
 /// of `data`, in order (as [`metrics`] takes them).
 pub fn per_sequence(data: &Dataset, preds: &[[f32; 2]]) -> Vec<SequenceMetrics> {
-    let mut out: Vec<(SequenceMetrics, Vec<f64>)> = Vec::new();
+    // (sequence, class, errors in degrees); a sequence's crops are contiguous.
+    let mut groups: Vec<(u32, crate::data::Class, Vec<f64>)> = Vec::new();
     for (c, p) in data.crops.iter().filter(|c| c.theta.is_some()).zip(preds) {
-        let t = f64::from(c.theta.unwrap_or_default());
-        let d = hde_scene::wrap_angle(f64::from(p[1]).atan2(f64::from(p[0])) - t)
-            .abs()
-            .to_degrees();
-        match out.last_mut() {
-            Some((m, errs)) if m.sequence == c.sequence => errs.push(d),
-            _ => out.push((
-                SequenceMetrics {
-                    sequence: c.sequence,
-                    class: crate::data::class_name(c.class).to_owned(),
-                    n: 0,
-                    acc_22_5: 0.0,
-                    flips: 0.0,
-                    median_deg: 0.0,
-                },
-                vec![d],
-            )),
+        let d = angle_error(*p, c.theta.unwrap_or_default()).to_degrees();
+        match groups.last_mut() {
+            Some((seq, _, errs)) if *seq == c.sequence => errs.push(d),
+            _ => groups.push((c.sequence, c.class, vec![d])),
         }
     }
-    out.into_iter()
-        .map(|(mut m, mut errs)| {
+    groups
+        .into_iter()
+        .map(|(sequence, class, mut errs)| {
             errs.sort_by(f64::total_cmp);
             let n = errs.len();
-            m.n = n;
-            m.acc_22_5 = errs.iter().filter(|&&e| e < 22.5).count() as f64 / n as f64;
-            m.flips = errs.iter().filter(|&&e| e > 135.0).count() as f64 / n as f64;
-            m.median_deg = if n % 2 == 1 {
-                errs[n / 2]
-            } else {
-                0.5 * (errs[n / 2 - 1] + errs[n / 2])
-            };
-            m
+            let share =
+                |hit: fn(f64) -> bool| errs.iter().filter(|&&e| hit(e)).count() as f64 / n as f64;
+            SequenceMetrics {
+                sequence,
+                class: crate::data::class_name(class).to_owned(),
+                n,
+                acc_22_5: share(|e| e < 22.5),
+                flips: share(|e| e > 135.0),
+                median_deg: if n % 2 == 1 {
+                    errs[n / 2]
+                } else {
+                    0.5 * (errs[n / 2 - 1] + errs[n / 2])
+                },
+            }
         })
         .collect()
 }

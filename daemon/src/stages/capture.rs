@@ -254,9 +254,6 @@ fn publish_pose(
     Ok(())
 }
 
-/// The first `seq` of a capture process: 0 for the first one, and for a
-/// restarted one the index on the timeline at `fps` since the run's epoch,
-/// so sequence numbers never repeat within a run.
 /// Sleeps up to `timeout` for the stats tick (publishing the stats on it)
 /// or a stop request; `false` once a stop was requested (after publishing
 /// `Stopping`).
@@ -278,6 +275,9 @@ fn idle(
     Ok(keep_going)
 }
 
+/// The first `seq` of a capture process: 0 for the first one, and for a
+/// restarted one the index on the timeline at `fps` since the run's epoch,
+/// so sequence numbers never repeat within a run.
 fn first_seq(epoch_ns: Option<u64>, now: u64, fps: f64) -> (u64, u64) {
     let period_ns = (1e9 / fps).round().max(1.0) as u64;
     let epoch = epoch_ns.filter(|&e| e <= now).unwrap_or(now);
