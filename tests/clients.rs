@@ -94,3 +94,45 @@ fn slow_and_stuck_planners_do_not_stall_or_grow_the_pipeline() {
     );
     inst.assert_clean();
 }
+
+extern "C" fn note_signal(_: nix::libc::c_int) {}
+
+#[test]
+fn a_signal_during_a_planner_wait_is_not_an_error() {
+    use nix::sys::pthread::{pthread_kill, pthread_self};
+    use nix::sys::signal::{sigaction, SaFlags, SigAction, SigHandler, SigSet};
+    // A handler without SA_RESTART, as a planner's own signal handling
+    // would install: the listener's sleep returns EINTR. (A stop and
+    // continue of the process does the same on Linux without a handler.)
+    let action = SigAction::new(
+        SigHandler::Handler(note_signal),
+        SaFlags::empty(),
+        SigSet::empty(),
+    );
+    // SAFETY: the handler does nothing, so it is async-signal-safe.
+    unsafe { sigaction(Signal::SIGUSR2, &action) }.expect("sigaction");
+    let inst = Instance::new("eintr", "");
+    let builder = inst.client_builder();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let waiter = std::thread::spawn(move || {
+        let mut client = builder.create().expect("pose client");
+        let _ = tx.send(pthread_self());
+        let t0 = Instant::now();
+        let r = client.wait(Duration::from_millis(1500));
+        (r.map(|p| p.is_some()), t0.elapsed())
+    });
+    let thread = rx.recv().expect("waiter thread id");
+    for _ in 0..5 {
+        std::thread::sleep(Duration::from_millis(100));
+        pthread_kill(thread, Signal::SIGUSR2).expect("pthread_kill");
+    }
+    let (result, waited) = waiter.join().expect("waiter");
+    // No daemon publishes: the wait times out, having slept through the
+    // interruptions, and says so without an error.
+    assert!(matches!(result, Ok(false)), "{result:?}");
+    assert!(
+        waited >= Duration::from_millis(1500),
+        "returned after {waited:?}"
+    );
+    inst.assert_clean();
+}
