@@ -4,7 +4,7 @@
 //! validation loss curves.
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use plotters::prelude::*;
 use serde::{Deserialize, Serialize};
@@ -46,40 +46,150 @@ impl Run {
     }
 }
 
-/// Runs supervised and semi-supervised training for each label fraction.
-/// `base` gives iterations, seed, α, λ; `report(i, of, run)` after each run.
+/// How [`label_efficiency`] carries out its trainings.
+#[derive(Debug, Clone)]
+pub struct Execution {
+    /// Work folder: each run checkpoints into `<work>/<run id>/` every
+    /// `checkpoint_every` iterations and a later call resumes it where it
+    /// stopped (a finished run is read back, not trained again). `None`
+    /// keeps everything in memory.
+    pub work: Option<PathBuf>,
+    /// Checkpoint interval with a work folder.
+    pub checkpoint_every: u64,
+    /// Only the runs with these ids ([`run_id`]); `None`: all. Separate
+    /// processes sharing one work folder split the experiment this way
+    /// (burn's autodiff keeps process-wide state, so trainings in threads
+    /// of one process are not reproducible; in processes they are).
+    pub only: Option<Vec<String>>,
+}
+
+impl Default for Execution {
+    fn default() -> Self {
+        Execution {
+            work: None,
+            checkpoint_every: 50,
+            only: None,
+        }
+    }
+}
+
+/// The runs of the experiment in the order they are reported: each
+/// fraction supervised, then semi-supervised.
+pub fn plan(fractions: &[f64]) -> Vec<(f64, bool)> {
+    fractions
+        .iter()
+        .flat_map(|&f| [(f, false), (f, true)])
+        .collect()
+}
+
+/// The folder name of one run in the work folder: `labels-10-semi`.
+pub fn run_id(fraction: f64, semi: bool) -> String {
+    format!(
+        "labels-{}-{}",
+        fraction * 100.0,
+        if semi { "semi" } else { "supervised" }
+    )
+}
+
+/// The training configuration of one run of the experiment.
+fn run_config(base: &TrainConfig, semi: bool, checkpoint_every: u64) -> TrainConfig {
+    TrainConfig {
+        sequence: if semi { base.sequence.max(3) } else { 0 },
+        lambda: if semi { base.lambda } else { 0.0 },
+        checkpoint_every,
+        ..base.clone()
+    }
+}
+
+/// Trains (or resumes, or reads back) one run.
+fn one_run(
+    data: &Dataset,
+    val: &Dataset,
+    base: &TrainConfig,
+    (fraction, semi): (f64, bool),
+    exec: &Execution,
+    step: &mut impl FnMut(),
+) -> Result<Run, TrainError> {
+    let dir = exec.work.as_ref().map(|w| w.join(run_id(fraction, semi)));
+    let cfg = run_config(
+        base,
+        semi,
+        if dir.is_some() {
+            exec.checkpoint_every
+        } else {
+            0
+        },
+    );
+    if let Some(d) = &dir {
+        if let Some(old) = Trainer::checkpoint_state(d)?.map(|s| s.config) {
+            if old != cfg {
+                return Err(TrainError::Checkpoint {
+                    path: d.clone(),
+                    message: format!(
+                        "holds a run with other settings ({}); delete the folder or pass another --work",
+                        differences(&old, &cfg)
+                    ),
+                });
+            }
+        }
+    }
+    let mut d = data.clone();
+    d.keep_labels(fraction, base.seed);
+    let mut t = Trainer::new(cfg, dir.as_deref(), None)?;
+    for _ in 0..t.iteration {
+        step();
+    }
+    t.run(&d, val, dir.as_deref(), |_, _, _| step(), |_| {})?;
+    Ok(Run {
+        fraction,
+        semi,
+        labels: d.labeled().len(),
+        curve: t.curve.clone(),
+        seconds: t.seconds,
+    })
+}
+
+/// "iterations 300 (now 3000), lr 0.002 (now 0.001)".
+fn differences(old: &TrainConfig, new: &TrainConfig) -> String {
+    let (Ok(serde_json::Value::Object(a)), Ok(serde_json::Value::Object(b))) =
+        (serde_json::to_value(old), serde_json::to_value(new))
+    else {
+        return "unreadable settings".into();
+    };
+    let diffs: Vec<String> = a
+        .iter()
+        .filter(|(k, v)| b.get(*k) != Some(v))
+        .map(|(k, v)| match b.get(k) {
+            Some(n) => format!("{k} {v} (now {n})"),
+            None => format!("{k} {v}"),
+        })
+        .collect();
+    diffs.join(", ")
+}
+
+/// Runs supervised and semi-supervised training for each label fraction
+/// (those `exec.only` names). `base` gives iterations, seed, α, λ;
+/// `report(run)` after each run, `step()` after each iteration (also for
+/// the ones a resumed run had done). Runs come back in [`plan`]'s order.
 pub fn label_efficiency(
     data: &Dataset,
     val: &Dataset,
     base: &TrainConfig,
     fractions: &[f64],
-    mut report: impl FnMut(usize, usize, &Run),
-    mut step: impl FnMut(u64),
+    exec: &Execution,
+    mut report: impl FnMut(&Run),
+    mut step: impl FnMut(),
 ) -> Result<Vec<Run>, TrainError> {
     let mut runs = Vec::new();
-    let total = fractions.len() * 2;
-    for &fraction in fractions {
-        let mut d = data.clone();
-        d.keep_labels(fraction, base.seed);
-        for semi in [false, true] {
-            let cfg = TrainConfig {
-                sequence: if semi { base.sequence.max(3) } else { 0 },
-                lambda: if semi { base.lambda } else { 0.0 },
-                checkpoint_every: 0,
-                ..base.clone()
-            };
-            let mut t = Trainer::new(cfg, None, None)?;
-            t.run(&d, val, None, |it, _, _| step(it), |_| {})?;
-            let run = Run {
-                fraction,
-                semi,
-                labels: d.labeled().len(),
-                curve: t.curve.clone(),
-                seconds: t.seconds,
-            };
-            report(runs.len() + 1, total, &run);
-            runs.push(run);
+    for spec in plan(fractions) {
+        if let Some(only) = &exec.only {
+            if !only.contains(&run_id(spec.0, spec.1)) {
+                continue;
+            }
         }
+        let run = one_run(data, val, base, spec, exec, &mut step)?;
+        report(&run);
+        runs.push(run);
     }
     Ok(runs)
 }

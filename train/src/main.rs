@@ -82,6 +82,18 @@ struct ExperimentArgs {
     /// Label fractions.
     #[arg(long, value_delimiter = ',', default_value = "1.0,0.1,0.01")]
     fractions: Vec<f64>,
+    /// Trainings at once, each in its own process on one core (default:
+    /// one per core).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Train only these runs (`labels-10-semi,…`) and write no report: what
+    /// each of the `--jobs` processes is given.
+    #[arg(long, value_delimiter = ',', hide = true)]
+    only: Option<Vec<String>>,
+    /// Work folder: every run checkpoints into `<work>/labels-<pct>-<method>/`
+    /// and a rerun of the same command resumes where it stopped.
+    #[arg(long, default_value = "runs/label-efficiency")]
+    work: PathBuf,
 }
 
 #[derive(Args)]
@@ -319,8 +331,6 @@ const BEGIN: &str = "<!-- results:begin (written by `hde-train experiment label-
 const END: &str = "<!-- results:end -->";
 
 fn experiment(a: ExperimentArgs) -> Result<()> {
-    let data = load(&a.data)?;
-    let val = load(&a.val)?;
     let base = TrainConfig {
         alpha: a.alpha,
         iterations: a.iterations,
@@ -328,23 +338,47 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
         seed: a.seed,
         ..TrainConfig::default()
     };
+    let cores = std::thread::available_parallelism()
+        .map(|n| n.get())
+        .unwrap_or(1);
+    let jobs = a.jobs.unwrap_or(cores).max(1);
+    if a.only.is_none() && jobs > 1 {
+        run_jobs(&a, jobs)?;
+    }
+    let data = load(&a.data)?;
+    let val = load(&a.val)?;
+    let exec = hde_train::experiment::Execution {
+        work: Some(a.work.clone()),
+        only: a.only.clone(),
+        ..Default::default()
+    };
+    if a.only.is_none() {
+        eprintln!(
+            "{} runs; checkpoints in {} (rerun the command to resume)",
+            a.fractions.len() * 2,
+            a.work.display()
+        );
+    }
     let total = a.fractions.len() as u64 * 2 * a.iterations;
     let pb = bar(total, "experiment");
-    let done = std::cell::Cell::new(0u64);
+    if a.only.is_some() {
+        // A job of a parallel experiment: its parent draws the bar.
+        pb.set_draw_target(indicatif::ProgressDrawTarget::hidden());
+    }
     let runs = hde_train::experiment::label_efficiency(
         &data,
         &val,
         &base,
         &a.fractions,
-        |i, of, r| {
-            done.set(done.get() + a.iterations);
+        &exec,
+        |r| {
             let v = r
                 .curve
                 .last()
                 .map(|p| p.val.all.clone())
                 .unwrap_or_default();
             let line = format!(
-                "run {i}/{of} {}: val MSE {:.4}, acc22.5 {:.3} ({:.0} s)",
+                "{}: val MSE {:.4}, acc22.5 {:.3} ({:.0} s)",
                 r.name(),
                 v.mse,
                 v.acc_22_5,
@@ -356,8 +390,12 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
                 pb.println(line);
             }
         },
-        |it| pb.set_position(done.get() + it),
+        || pb.inc(1),
     )?;
+    if a.only.is_some() {
+        // One job of a parallel experiment: the parent writes the report.
+        return Ok(());
+    }
     pb.finish_and_clear();
     let dir = a.report.parent().unwrap_or(Path::new("."));
     let png = dir.join("label-efficiency.png");
@@ -366,12 +404,9 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
         dir.join("label-efficiency.json"),
         serde_json::to_string_pretty(&runs)?,
     )?;
-    let cores = std::thread::available_parallelism()
-        .map(|n| n.get())
-        .unwrap_or(1);
     let results = format!(
         "{BEGIN}\n\nCommand: `hde-train experiment label-efficiency --data {} --val {} --iterations {} --alpha {} --seed {}`\n\
-         ({} training crops, {} validation crops; {} CPU cores; batch 16 labeled + one 8-frame unlabeled sequence per \
+         ({} training crops, {} validation crops; {} CPU cores, {} trainings at a time; batch 16 labeled + one 8-frame unlabeled sequence per \
          iteration for the semi-supervised runs, λ = {}, triplet continuity loss (Eq. 6)).\n\n{}\n![validation loss curves](label-efficiency.png)\n\n{END}",
         a.data.display(),
         a.val.display(),
@@ -381,6 +416,7 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
         data.crops.len(),
         val.labeled().len(),
         cores,
+        jobs,
         base.lambda,
         hde_train::experiment::table(&runs),
     );
@@ -391,6 +427,80 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
     };
     std::fs::write(&a.report, text)?;
     eprintln!("wrote {} and {}", a.report.display(), png.display());
+    Ok(())
+}
+
+/// Splits the experiment's runs among `jobs` child processes of this
+/// command (`--only`), all checkpointing into the work folder, and shows
+/// their progress from the checkpoints until every one has finished.
+fn run_jobs(a: &ExperimentArgs, jobs: usize) -> Result<()> {
+    use hde_train::experiment::{plan, run_id};
+    let mut runs = plan(&a.fractions);
+    // The longer semi-supervised runs first, dealt round-robin: the jobs
+    // finish closer together.
+    runs.sort_by_key(|r| !r.1);
+    let ids: Vec<String> = runs.iter().map(|&(f, s)| run_id(f, s)).collect();
+    let exe = std::env::current_exe().context("cannot find the hde-train executable")?;
+    let fractions: Vec<String> = a.fractions.iter().map(f64::to_string).collect();
+    let mut children = Vec::new();
+    for j in 0..jobs.min(ids.len()) {
+        let mine: Vec<&str> = ids
+            .iter()
+            .skip(j)
+            .step_by(jobs)
+            .map(String::as_str)
+            .collect();
+        let child = std::process::Command::new(&exe)
+            .args(["experiment", "label-efficiency", "--data"])
+            .arg(&a.data)
+            .arg("--val")
+            .arg(&a.val)
+            .arg("--work")
+            .arg(&a.work)
+            .args(["--iterations", &a.iterations.to_string()])
+            .args(["--validate-every", &a.validate_every.to_string()])
+            .args(["--alpha", &a.alpha.to_string()])
+            .args(["--seed", &a.seed.to_string()])
+            .args(["--fractions", &fractions.join(",")])
+            .args(["--jobs", "1", "--only", &mine.join(",")])
+            .spawn()
+            .with_context(|| format!("cannot start job {j} ({})", mine.join(", ")))?;
+        children.push((mine.join(", "), child));
+    }
+    eprintln!(
+        "{} runs in {} processes; checkpoints in {} (rerun the command to resume)",
+        ids.len(),
+        children.len(),
+        a.work.display()
+    );
+    let pb = bar(ids.len() as u64 * a.iterations, "experiment");
+    let mut failed = Vec::new();
+    while !children.is_empty() {
+        std::thread::sleep(std::time::Duration::from_secs(1));
+        let done: u64 = ids
+            .iter()
+            .filter_map(|id| Trainer::checkpoint_state(&a.work.join(id)).ok().flatten())
+            .map(|s| s.iteration)
+            .sum();
+        pb.set_position(done);
+        let mut still = Vec::new();
+        for (what, mut child) in children {
+            match child.try_wait() {
+                Ok(None) => still.push((what, child)),
+                Ok(Some(status)) if status.success() => {}
+                Ok(Some(status)) => failed.push(format!("{what}: {status}")),
+                Err(e) => failed.push(format!("{what}: {e}")),
+            }
+        }
+        children = still;
+    }
+    pb.finish_and_clear();
+    if !failed.is_empty() {
+        bail!(
+            "experiment jobs failed ({}); their errors are above, and a rerun resumes the rest",
+            failed.join("; ")
+        );
+    }
     Ok(())
 }
 

@@ -19,7 +19,7 @@ use crate::loss::{self, Continuity};
 use crate::net::HeadingNet;
 
 /// Training parameters.
-#[derive(Debug, Clone, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainConfig {
     /// Width multiplier.
     pub alpha: f64,
@@ -182,11 +182,13 @@ impl Trainer {
     ) -> Result<Trainer, TrainError> {
         config.continuity_kind()?;
         let device = Device::default().autodiff();
-        device.seed(config.seed);
         let ck = |p: &Path, e: String| TrainError::Checkpoint {
             path: p.to_owned(),
             message: e,
         };
+        // burn flex keeps its RNG in one process-wide static (and burn's
+        // autodiff its graph): one training per process is reproducible.
+        device.seed(config.seed);
         let mut model = HeadingNet::new(config.alpha, &device);
         let mut optim = AdamConfig::new().init();
         if let Some(path) = init {
@@ -228,6 +230,22 @@ impl Trainer {
             seconds: state.as_ref().map_or(0.0, |s| s.seconds),
             curve: state.map(|s| s.curve).unwrap_or_default(),
         })
+    }
+
+    /// The state saved beside the checkpoint in `dir`, if there is one.
+    pub fn checkpoint_state(dir: &Path) -> Result<Option<CheckpointState>, TrainError> {
+        let (_, _, s) = checkpoint_paths(dir);
+        if !s.is_file() {
+            return Ok(None);
+        }
+        let ck = |e: String| TrainError::Checkpoint {
+            path: s.clone(),
+            message: e,
+        };
+        let text = std::fs::read_to_string(&s).map_err(|e| ck(e.to_string()))?;
+        serde_json::from_str(&text)
+            .map(Some)
+            .map_err(|e| ck(e.to_string()))
     }
 
     /// Saves model, optimizer state and progress into `dir`.

@@ -3,6 +3,7 @@
 //! `make setup` fetches.
 
 use std::path::PathBuf;
+use std::sync::{Mutex, MutexGuard};
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -17,6 +18,13 @@ fn ort() -> PathBuf {
         .join("../.deps/onnxruntime")
         .join(hde_daemon::paths::ORT_LIBRARY);
     hde_daemon::paths::ort_library(Some(&p), "").expect("ONNX Runtime library: run `make setup`")
+}
+
+/// burn keeps process-wide state (flex's RNG, autodiff's graph): tests that
+/// train or seed run one at a time, so each is reproducible.
+fn burn_lock() -> MutexGuard<'static, ()> {
+    static BURN: Mutex<()> = Mutex::new(());
+    BURN.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 fn tmp(tag: &str) -> PathBuf {
@@ -64,6 +72,7 @@ fn output(model: &HeadingNet, seed: u64) -> Vec<f32> {
 
 #[test]
 fn onnx_weights_load_back_exactly_and_fine_tuning_starts_from_them() {
+    let _burn = burn_lock();
     let model = model_with_statistics(21);
     let dir = tmp("import");
     let path = dir.join("m.onnx");
@@ -103,6 +112,7 @@ fn onnx_weights_load_back_exactly_and_fine_tuning_starts_from_them() {
 
 #[test]
 fn exported_model_matches_burn_within_1e_4() {
+    let _burn = burn_lock();
     let device = Device::default();
     device.seed(11);
     let model = model_with_statistics(11);
@@ -164,6 +174,7 @@ fn smoke_config(iterations: u64) -> TrainConfig {
 
 #[test]
 fn smoke_training_is_reproducible_and_resumes_where_it_stopped() {
+    let _burn = burn_lock();
     let data = tiny_data(100);
     let val = tiny_data(200);
     let mut losses_a = Vec::new();
@@ -224,4 +235,95 @@ fn smoke_training_is_reproducible_and_resumes_where_it_stopped() {
     assert_eq!(m.all.n, val.labeled().len());
     std::fs::remove_dir_all(&dir_a).unwrap();
     std::fs::remove_dir_all(&dir_b).unwrap();
+}
+
+#[test]
+fn label_efficiency_runs_resume_from_the_work_folder_and_refuse_other_settings() {
+    use hde_train::experiment::{label_efficiency, run_id, Execution};
+    let _burn = burn_lock();
+    let data = tiny_data(100);
+    let val = tiny_data(200);
+    let base = TrainConfig {
+        iterations: 3,
+        validate_every: 0,
+        ..smoke_config(3)
+    };
+    let work = tmp("experiment");
+    // One job's share of a parallel experiment: only the named run.
+    let job = Execution {
+        work: Some(work.clone()),
+        checkpoint_every: 1,
+        only: Some(vec![run_id(1.0, true)]),
+    };
+    let mut steps = 0;
+    let mine = label_efficiency(&data, &val, &base, &[1.0, 0.5], &job, |_| {}, || steps += 1)
+        .expect("one job");
+    assert_eq!(mine.len(), 1);
+    assert!(mine[0].semi && mine[0].fraction == 1.0);
+    assert_eq!(steps, 3);
+
+    // The whole experiment: that run is read back (not trained again: the
+    // same seconds), the other three are trained, in the plan's order.
+    let all_runs = Execution {
+        only: None,
+        ..job.clone()
+    };
+    let mut steps = 0;
+    let all = label_efficiency(
+        &data,
+        &val,
+        &base,
+        &[1.0, 0.5],
+        &all_runs,
+        |_| {},
+        || steps += 1,
+    )
+    .expect("whole experiment");
+    let order: Vec<(f64, bool)> = all.iter().map(|r| (r.fraction, r.semi)).collect();
+    assert_eq!(
+        order,
+        [(1.0, false), (1.0, true), (0.5, false), (0.5, true)]
+    );
+    assert_eq!(
+        steps, 12,
+        "every run's iterations are counted, read back or not"
+    );
+    assert_eq!(all[1].seconds, mine[0].seconds, "read back, not retrained");
+    let last = |r: &hde_train::experiment::Run| r.curve.last().expect("validated").val.all.mse;
+    assert_eq!(last(&all[1]), last(&mine[0]));
+    assert!(all[2].labels < all[0].labels, "half the labels kept");
+    assert_eq!(all[0].labels, data.labeled().len());
+
+    // Trained in memory, the same run gives the same result: checkpoints
+    // every iteration and resuming do not change the training.
+    let mem = label_efficiency(
+        &data,
+        &val,
+        &base,
+        &[1.0],
+        &Execution::default(),
+        |_| {},
+        || {},
+    )
+    .expect("in memory");
+    assert!(
+        (last(&mem[1]) - last(&all[1])).abs() < 1e-5,
+        "{} vs {}",
+        last(&mem[1]),
+        last(&all[1])
+    );
+
+    // A work folder from other settings is refused, naming what differs.
+    let longer = TrainConfig {
+        iterations: 4,
+        ..base.clone()
+    };
+    let err = label_efficiency(&data, &val, &longer, &[1.0], &all_runs, |_| {}, || {})
+        .expect_err("other settings")
+        .to_string();
+    assert!(
+        err.contains("labels-100-supervised") && err.contains("iterations 3 (now 4)"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&work).unwrap();
 }
