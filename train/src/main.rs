@@ -59,7 +59,7 @@ enum ExperimentCommand {
 #[derive(Args)]
 struct ExperimentArgs {
     /// Training dataset folder.
-    #[arg(long, default_value = "runs/data/train")]
+    #[arg(long, default_value = "runs/data/train2")]
     data: PathBuf,
     /// Validation dataset folder.
     #[arg(long, default_value = "runs/data/val")]
@@ -68,10 +68,10 @@ struct ExperimentArgs {
     #[arg(long, default_value = "train/REPORT.md")]
     report: PathBuf,
     /// Iterations per run.
-    #[arg(long, default_value_t = 300)]
+    #[arg(long, default_value_t = 2000)]
     iterations: u64,
     /// Validate every N iterations.
-    #[arg(long, default_value_t = 25)]
+    #[arg(long, default_value_t = 100)]
     validate_every: u64,
     /// Width multiplier.
     #[arg(long, default_value_t = 0.25)]
@@ -405,12 +405,13 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
         serde_json::to_string_pretty(&runs)?,
     )?;
     let results = format!(
-        "{BEGIN}\n\nCommand: `hde-train experiment label-efficiency --data {} --val {} --iterations {} --alpha {} --seed {}`\n\
+        "{BEGIN}\n\nCommand: `hde-train experiment label-efficiency --data {} --val {} --iterations {} --validate-every {} --alpha {} --seed {}`\n\
          ({} training crops, {} validation crops; {} CPU cores, {} trainings at a time; batch 16 labeled + one 8-frame unlabeled sequence per \
          iteration for the semi-supervised runs, λ = {}, triplet continuity loss (Eq. 6)).\n\n{}\n![validation loss curves](label-efficiency.png)\n\n{END}",
         a.data.display(),
         a.val.display(),
         a.iterations,
+        a.validate_every,
         a.alpha,
         a.seed,
         data.crops.len(),
