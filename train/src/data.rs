@@ -63,6 +63,9 @@ pub enum DataError {
     /// The synthetic scene refused its configuration.
     #[error(transparent)]
     Scene(#[from] hde_scene::SceneError),
+    /// A synthetic dataset specification that cannot be rendered.
+    #[error("synthetic dataset: {0}")]
+    Spec(String),
 }
 
 fn io(path: &Path) -> impl FnOnce(std::io::Error) -> DataError + '_ {
@@ -121,7 +124,7 @@ fn class_of(name: &str) -> Option<Class> {
 pub struct SyntheticSpec {
     /// Seed of the first sequence; sequence `i` uses `seed + i`.
     pub seed: u64,
-    /// Number of sequences (alternating person, car).
+    /// Number of sequences.
     pub sequences: u32,
     /// Crops per sequence.
     pub frames: u32,
@@ -135,6 +138,8 @@ pub struct SyntheticSpec {
     pub box_jitter: bool,
     /// Camera range, metres.
     pub range_m: (f64, f64),
+    /// Actors, taken in turn: sequence `i` shows `actors[i % len]`.
+    pub actors: Vec<ActorKind>,
 }
 
 impl Default for SyntheticSpec {
@@ -148,6 +153,7 @@ impl Default for SyntheticSpec {
             height: 360,
             box_jitter: true,
             range_m: (5.0, 60.0),
+            actors: vec![ActorKind::Person, ActorKind::Car],
         }
     }
 }
@@ -172,12 +178,11 @@ impl Dataset {
         mut progress: impl FnMut(u32),
     ) -> Result<Dataset, DataError> {
         let mut crops = Vec::with_capacity((spec.sequences * spec.frames) as usize);
+        if spec.actors.is_empty() {
+            return Err(DataError::Spec("no actor kind to render".into()));
+        }
         for s in 0..spec.sequences {
-            let kind = if s % 2 == 0 {
-                ActorKind::Person
-            } else {
-                ActorKind::Car
-            };
+            let kind = spec.actors[s as usize % spec.actors.len()];
             let seed = spec.seed + s as u64;
             let cfg = SceneConfig {
                 seed,
@@ -328,6 +333,17 @@ impl Dataset {
         }
         crops.sort_by_key(|c| (c.sequence, c.frame));
         Ok(Dataset { crops })
+    }
+
+    /// Adds `other`'s crops, renumbering its sequences after this one's so
+    /// that no sequence spans both (the continuity loss's windows stay
+    /// inside one).
+    pub fn append(&mut self, other: Dataset) {
+        let offset = self.crops.iter().map(|c| c.sequence + 1).max().unwrap_or(0);
+        self.crops.extend(other.crops.into_iter().map(|mut c| {
+            c.sequence += offset;
+            c
+        }));
     }
 
     /// Forgets the labels of all but `fraction` of the labeled crops
@@ -506,6 +522,42 @@ mod tests {
             |_| {},
         )
         .unwrap()
+    }
+
+    #[test]
+    fn actors_are_taken_in_turn_and_appended_sets_keep_their_sequences_apart() {
+        let persons = Dataset::synthetic(
+            &SyntheticSpec {
+                seed: 5,
+                sequences: 2,
+                frames: 4,
+                width: 320,
+                height: 240,
+                range_m: (5.0, 20.0),
+                actors: vec![ActorKind::Person],
+                ..SyntheticSpec::default()
+            },
+            |_| {},
+        )
+        .unwrap();
+        assert!(persons.crops.iter().all(|c| c.class == 1), "persons only");
+        let mut d = tiny();
+        let classes: Vec<u8> = d.crops.iter().map(|c| c.class).collect();
+        assert_eq!(classes, [1, 1, 1, 1, 2, 2, 2, 2], "person, then car");
+        // Both sets number their sequences 0 and 1.
+        d.append(persons);
+        let seqs: Vec<u32> = d.crops.iter().map(|c| c.sequence).collect();
+        assert_eq!(seqs, [0, 0, 0, 0, 1, 1, 1, 1, 2, 2, 2, 2, 3, 3, 3, 3]);
+        // Windows of 3 frames: two per sequence, none across sets.
+        assert_eq!(d.windows(3), [0, 1, 4, 5, 8, 9, 12, 13]);
+        let none = SyntheticSpec {
+            actors: Vec::new(),
+            ..SyntheticSpec::default()
+        };
+        assert!(matches!(
+            Dataset::synthetic(&none, |_| {}),
+            Err(DataError::Spec(_))
+        ));
     }
 
     #[test]

@@ -5,6 +5,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
+use hde_scene::ActorKind;
 use hde_train::data::{Dataset, SyntheticSpec};
 use hde_train::train::{TrainConfig, Trainer};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -104,9 +105,13 @@ struct GenArgs {
     /// Seed of the first sequence.
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Sequences (alternating person and car).
+    /// Sequences (showing the --actors in turn).
     #[arg(long, default_value_t = 40)]
     sequences: u32,
+    /// Actor kinds, taken in turn per sequence: `person,car` alternates,
+    /// `person` renders persons only.
+    #[arg(long, value_delimiter = ',', default_value = "person,car", value_parser = actor_kind)]
+    actors: Vec<ActorKind>,
     /// Crops per sequence.
     #[arg(long, default_value_t = 24)]
     frames: u32,
@@ -123,9 +128,10 @@ struct GenArgs {
 
 #[derive(Args)]
 struct TrainArgs {
-    /// Training dataset folder.
-    #[arg(long)]
-    data: PathBuf,
+    /// Training dataset folder, or several separated by commas (e.g. your
+    /// footage and a synthetic set).
+    #[arg(long, value_delimiter = ',', required = true)]
+    data: Vec<PathBuf>,
     /// Validation dataset folder (labeled).
     #[arg(long)]
     val: PathBuf,
@@ -208,6 +214,7 @@ fn gen(a: GenArgs) -> Result<()> {
         step: a.step,
         width: a.width,
         height: a.height,
+        actors: a.actors,
         ..SyntheticSpec::default()
     };
     let pb = bar(a.sequences as u64, "rendering");
@@ -228,8 +235,27 @@ fn load(dir: &Path) -> Result<Dataset> {
     Dataset::read(dir).with_context(|| format!("reading dataset {}", dir.display()))
 }
 
+/// Several dataset folders as one (their sequences kept apart).
+fn load_all(dirs: &[PathBuf]) -> Result<Dataset> {
+    let mut data = Dataset::default();
+    for d in dirs {
+        data.append(load(d)?);
+    }
+    Ok(data)
+}
+
+fn actor_kind(s: &str) -> Result<ActorKind, String> {
+    match s {
+        "person" => Ok(ActorKind::Person),
+        "car" => Ok(ActorKind::Car),
+        _ => Err(format!(
+            "{s:?} is not an actor kind: expected person or car"
+        )),
+    }
+}
+
 fn train(a: TrainArgs) -> Result<()> {
-    let mut data = load(&a.data)?;
+    let mut data = load_all(&a.data)?;
     if a.labeled_fraction < 1.0 {
         data.keep_labels(a.labeled_fraction, a.seed);
     }
