@@ -266,6 +266,9 @@ pub fn plot(runs: &[Run], path: &Path) -> Result<(), PlotError> {
     }
     chart
         .configure_series_labels()
+        // Every curve starts near the zero prediction's 0.5 and falls to
+        // the right: the lower left stays free.
+        .position(SeriesLabelPosition::LowerLeft)
         .background_style(WHITE.mix(0.9))
         .border_style(BLACK)
         .label_font(("sans-serif", 14))
