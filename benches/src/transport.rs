@@ -26,7 +26,6 @@ use std::time::{Duration, Instant};
 use hde_daemon::config::Config;
 use hde_daemon::ipc;
 use hde_shm_types::{monotonic_ns, open, FrameHeader, FrameMeta, PixelFormat, ServiceNames};
-use iceoryx2::port::listener::ListenerWaitError;
 use serde::Serialize;
 
 use crate::measure::{process_cpu_ns, Distribution};
@@ -237,12 +236,7 @@ fn iceoryx2_hops(
             let _ = ready_tx.send(());
             let mut lat = Vec::with_capacity(total);
             while lat.len() < total {
-                match input.listener.timed_wait(|_| {}, Duration::from_secs(5)) {
-                    // EINTR (a stop and continue, a profiler's signal):
-                    // look for samples and sleep again.
-                    Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                    Err(e) => return Err(iox(e)),
-                }
+                open::wait_for_events(&input.listener, Duration::from_secs(5)).map_err(iox)?;
                 while let Some(sample) = input.sub.receive().map_err(iox)? {
                     let h = *sample.user_header();
                     if touch {

@@ -21,7 +21,6 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use hde_shm_types::{open, ActorClass, Detection, Detections, FrameHeader, PixelBox, ServiceNames};
-use iceoryx2::port::listener::ListenerWaitError;
 use iceoryx2::prelude::*;
 
 fn parse_box(s: &str, sep: char) -> Option<PixelBox> {
@@ -109,12 +108,10 @@ fn run(
     let mut lines = std::io::stdin().lock().lines();
     let mut published = 0;
     while published < count {
-        // Sleep until capture notifies a frame (or a second passes).
-        // A signal that cuts the sleep short (EINTR) is no event either.
-        match frame_events.timed_wait(|_| {}, Duration::from_secs(1)) {
-            Ok(0) | Err(ListenerWaitError::InterruptSignal) => continue,
-            Ok(_) => {}
-            Err(e) => return Err(e.into()),
+        // Sleep until capture notifies a frame (or a second passes, or a
+        // signal cuts the sleep short).
+        if open::wait_for_events(&frame_events, Duration::from_secs(1))? == 0 {
+            continue;
         }
         while let Some(frame) = frames.receive()? {
             let h = *frame.user_header();

@@ -28,7 +28,7 @@ use std::time::Duration;
 
 use hde_shm_types::open::{self, OpenError};
 use hde_shm_types::{monotonic_ns, ActorPose, ServiceNames};
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
+use iceoryx2::port::listener::Listener;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
@@ -228,18 +228,10 @@ impl PoseSubscriber {
             if now >= deadline {
                 return Ok(None);
             }
-            match self
-                .listener
-                .timed_wait(|_| {}, Duration::from_nanos(deadline - now))
-            {
-                // A signal cut the sleep short: a handler the planner
-                // installed, or a stop and continue (job control, a
-                // debugger, a frozen cgroup), which on Linux interrupts a
-                // timed wait even without a handler. Not an error of the
-                // stream: look again and sleep for what is left.
-                Ok(_) | Err(ListenerWaitError::InterruptSignal) => {}
-                Err(e) => return Err(ClientError::Receive(format!("{e:?}"))),
-            }
+            // A sleep a signal cut short is no error: look again and sleep
+            // for what is left.
+            open::wait_for_events(&self.listener, Duration::from_nanos(deadline - now))
+                .map_err(|e| ClientError::Receive(format!("{e:?}")))?;
         }
     }
 

@@ -593,7 +593,7 @@ impl Config {
             ));
         }
         let y = &self.synthetic;
-        if y.actor != "person" && y.actor != "car" {
+        if hde_scene::ActorKind::from_name(&y.actor).is_none() {
             return Err(bad(
                 "synthetic.actor",
                 format!("{:?}", y.actor),
@@ -768,11 +768,9 @@ impl Config {
             width: y.width,
             height: y.height,
             fps: self.source.fps,
-            actor: if y.actor == "car" {
-                hde_scene::ActorKind::Car
-            } else {
-                hde_scene::ActorKind::Person
-            },
+            // Validated at load: an unknown name never gets here.
+            actor: hde_scene::ActorKind::from_name(&y.actor)
+                .unwrap_or(hde_scene::ActorKind::Person),
             range_m: (y.range_m[0], y.range_m[1]),
             elevation_deg: (y.elevation_deg[0], y.elevation_deg[1]),
             hfov_deg: y.hfov_deg,

@@ -47,12 +47,26 @@ pub enum ActorKind {
 }
 
 impl ActorKind {
+    /// Every kind.
+    pub const ALL: [ActorKind; 2] = [ActorKind::Person, ActorKind::Car];
+
     /// Lower-case name ("person", "car").
     pub fn name(self) -> &'static str {
         match self {
             ActorKind::Person => "person",
             ActorKind::Car => "car",
         }
+    }
+
+    /// The kind [`name`](Self::name) gives `name` for, if any.
+    ///
+    /// ```
+    /// use hde_scene::ActorKind;
+    /// assert_eq!(ActorKind::from_name("car"), Some(ActorKind::Car));
+    /// assert_eq!(ActorKind::from_name("bike"), None);
+    /// ```
+    pub fn from_name(name: &str) -> Option<ActorKind> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
     }
 }
 

@@ -322,6 +322,23 @@ where
     pubsub_with_header::<ipc::Service, P, ()>(node, name, spec)
 }
 
+/// Sleeps on `listener` up to `timeout` for notifications; returns how
+/// many arrived (their event ids are not needed here: the data service
+/// holds the samples). A sleep that a signal cut short
+/// (EINTR: a handler without `SA_RESTART`, or a stop and continue of the
+/// process, which on Linux interrupts a timed wait even without a handler)
+/// is no error: it returns 0, and the caller looks for samples as after a
+/// timeout.
+pub fn wait_for_events<S: iceoryx2::service::Service>(
+    listener: &iceoryx2::port::listener::Listener<S>,
+    timeout: core::time::Duration,
+) -> Result<u64, iceoryx2::port::listener::ListenerWaitError> {
+    match listener.timed_wait(|_| {}, timeout) {
+        Err(iceoryx2::port::listener::ListenerWaitError::InterruptSignal) => Ok(0),
+        other => other,
+    }
+}
+
 /// Opens (or creates) the companion event service of the data service
 /// `name` (same name, event pattern); its listeners wake a `WaitSet` when a
 /// sample was sent.

@@ -177,10 +177,10 @@ impl Dataset {
         spec: &SyntheticSpec,
         mut progress: impl FnMut(u32),
     ) -> Result<Dataset, DataError> {
-        let mut crops = Vec::with_capacity((spec.sequences * spec.frames) as usize);
         if spec.actors.is_empty() {
             return Err(DataError::Spec("no actor kind to render".into()));
         }
+        let mut crops = Vec::with_capacity((spec.sequences * spec.frames) as usize);
         for s in 0..spec.sequences {
             let kind = spec.actors[s as usize % spec.actors.len()];
             let seed = spec.seed + s as u64;
@@ -508,7 +508,8 @@ pub fn push_tensor(out: &mut Vec<f32>, pixels: &[u8], aug: Augment) {
 mod tests {
     use super::*;
 
-    fn tiny() -> Dataset {
+    /// Two 4-frame sequences of `actors` in turn.
+    fn tiny_of(actors: &[ActorKind]) -> Dataset {
         Dataset::synthetic(
             &SyntheticSpec {
                 seed: 5,
@@ -517,6 +518,7 @@ mod tests {
                 width: 320,
                 height: 240,
                 range_m: (5.0, 20.0),
+                actors: actors.to_vec(),
                 ..SyntheticSpec::default()
             },
             |_| {},
@@ -524,22 +526,13 @@ mod tests {
         .unwrap()
     }
 
+    fn tiny() -> Dataset {
+        tiny_of(&ActorKind::ALL)
+    }
+
     #[test]
     fn actors_are_taken_in_turn_and_appended_sets_keep_their_sequences_apart() {
-        let persons = Dataset::synthetic(
-            &SyntheticSpec {
-                seed: 5,
-                sequences: 2,
-                frames: 4,
-                width: 320,
-                height: 240,
-                range_m: (5.0, 20.0),
-                actors: vec![ActorKind::Person],
-                ..SyntheticSpec::default()
-            },
-            |_| {},
-        )
-        .unwrap();
+        let persons = tiny_of(&[ActorKind::Person]);
         assert!(persons.crops.iter().all(|c| c.class == 1), "persons only");
         let mut d = tiny();
         let classes: Vec<u8> = d.crops.iter().map(|c| c.class).collect();

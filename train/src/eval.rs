@@ -168,8 +168,9 @@ pub struct SequenceMetrics {
 pub fn per_sequence(data: &Dataset, preds: &[[f32; 2]]) -> Vec<SequenceMetrics> {
     // (sequence, class, errors in degrees); a sequence's crops are contiguous.
     let mut groups: Vec<(u32, crate::data::Class, Vec<f64>)> = Vec::new();
-    for (c, p) in data.crops.iter().filter(|c| c.theta.is_some()).zip(preds) {
-        let d = angle_error(*p, c.theta.unwrap_or_default()).to_degrees();
+    let labeled = data.crops.iter().filter_map(|c| c.theta.map(|t| (c, t)));
+    for ((c, theta), p) in labeled.zip(preds) {
+        let d = angle_error(*p, theta).to_degrees();
         match groups.last_mut() {
             Some((seq, _, errs)) if *seq == c.sequence => errs.push(d),
             _ => groups.push((c.sequence, c.class, vec![d])),

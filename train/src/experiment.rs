@@ -108,7 +108,7 @@ fn one_run(
     base: &TrainConfig,
     (fraction, semi): (f64, bool),
     exec: &Execution,
-    step: &mut impl FnMut(),
+    step: &mut impl FnMut(u64),
 ) -> Result<Run, TrainError> {
     let dir = exec.work.as_ref().map(|w| w.join(run_id(fraction, semi)));
     let cfg = run_config(
@@ -136,10 +136,8 @@ fn one_run(
     let mut d = data.clone();
     d.keep_labels(fraction, base.seed);
     let mut t = Trainer::new(cfg, dir.as_deref(), None)?;
-    for _ in 0..t.iteration {
-        step();
-    }
-    t.run(&d, val, dir.as_deref(), |_, _, _| step(), |_| {})?;
+    step(t.iteration);
+    t.run(&d, val, dir.as_deref(), |_, _, _| step(1), |_| {})?;
     Ok(Run {
         fraction,
         semi,
@@ -169,8 +167,9 @@ fn differences(old: &TrainConfig, new: &TrainConfig) -> String {
 
 /// Runs supervised and semi-supervised training for each label fraction
 /// (those `exec.only` names). `base` gives iterations, seed, α, λ;
-/// `report(run)` after each run, `step()` after each iteration (also for
-/// the ones a resumed run had done). Runs come back in [`plan`]'s order.
+/// `report(run)` after each run, `step(n)` with the iterations done since
+/// the last call (a resumed run first reports the ones it had done). Runs
+/// come back in [`plan`]'s order.
 pub fn label_efficiency(
     data: &Dataset,
     val: &Dataset,
@@ -178,10 +177,20 @@ pub fn label_efficiency(
     fractions: &[f64],
     exec: &Execution,
     mut report: impl FnMut(&Run),
-    mut step: impl FnMut(),
+    mut step: impl FnMut(u64),
 ) -> Result<Vec<Run>, TrainError> {
+    let specs = plan(fractions);
+    if let Some(only) = &exec.only {
+        let ids: Vec<String> = specs.iter().map(|&(f, s)| run_id(f, s)).collect();
+        if let Some(unknown) = only.iter().find(|o| !ids.contains(o)) {
+            return Err(TrainError::Config(format!(
+                "{unknown:?} is no run of this experiment (its runs: {})",
+                ids.join(", ")
+            )));
+        }
+    }
     let mut runs = Vec::new();
-    for spec in plan(fractions) {
+    for spec in specs {
         if let Some(only) = &exec.only {
             if !only.contains(&run_id(spec.0, spec.1)) {
                 continue;

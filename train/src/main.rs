@@ -245,13 +245,8 @@ fn load_all(dirs: &[PathBuf]) -> Result<Dataset> {
 }
 
 fn actor_kind(s: &str) -> Result<ActorKind, String> {
-    match s {
-        "person" => Ok(ActorKind::Person),
-        "car" => Ok(ActorKind::Car),
-        _ => Err(format!(
-            "{s:?} is not an actor kind: expected person or car"
-        )),
-    }
+    ActorKind::from_name(s)
+        .ok_or_else(|| format!("{s:?} is not an actor kind: expected person or car"))
 }
 
 fn train(a: TrainArgs) -> Result<()> {
@@ -369,7 +364,14 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
         .unwrap_or(1);
     let jobs = a.jobs.unwrap_or(cores).max(1);
     if a.only.is_none() && jobs > 1 {
+        // The jobs train; this process then reads every run back.
         run_jobs(&a, jobs)?;
+    } else if a.only.is_none() {
+        eprintln!(
+            "{} runs; checkpoints in {} (rerun the command to resume)",
+            a.fractions.len() * 2,
+            a.work.display()
+        );
     }
     let data = load(&a.data)?;
     let val = load(&a.val)?;
@@ -378,13 +380,6 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
         only: a.only.clone(),
         ..Default::default()
     };
-    if a.only.is_none() {
-        eprintln!(
-            "{} runs; checkpoints in {} (rerun the command to resume)",
-            a.fractions.len() * 2,
-            a.work.display()
-        );
-    }
     let total = a.fractions.len() as u64 * 2 * a.iterations;
     let pb = bar(total, "experiment");
     if a.only.is_some() {
@@ -416,7 +411,7 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
                 pb.println(line);
             }
         },
-        || pb.inc(1),
+        |n| pb.inc(n),
     )?;
     if a.only.is_some() {
         // One job of a parallel experiment: the parent writes the report.

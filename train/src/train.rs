@@ -202,11 +202,8 @@ impl Trainer {
         }
         let mut state = None;
         if let Some(dir) = checkpoint {
-            let (m, o, s) = checkpoint_paths(dir);
-            if s.is_file() {
-                let text = std::fs::read_to_string(&s).map_err(|e| ck(&s, e.to_string()))?;
-                let st: CheckpointState =
-                    serde_json::from_str(&text).map_err(|e| ck(&s, e.to_string()))?;
+            if let Some(st) = Self::checkpoint_state(dir)? {
+                let (m, o, s) = checkpoint_paths(dir);
                 if st.config.alpha != config.alpha {
                     return Err(ck(
                         &s,

@@ -256,8 +256,16 @@ fn label_efficiency_runs_resume_from_the_work_folder_and_refuse_other_settings()
         only: Some(vec![run_id(1.0, true)]),
     };
     let mut steps = 0;
-    let mine = label_efficiency(&data, &val, &base, &[1.0, 0.5], &job, |_| {}, || steps += 1)
-        .expect("one job");
+    let mine = label_efficiency(
+        &data,
+        &val,
+        &base,
+        &[1.0, 0.5],
+        &job,
+        |_| {},
+        |n| steps += n,
+    )
+    .expect("one job");
     assert_eq!(mine.len(), 1);
     assert!(mine[0].semi && mine[0].fraction == 1.0);
     assert_eq!(steps, 3);
@@ -276,7 +284,7 @@ fn label_efficiency_runs_resume_from_the_work_folder_and_refuse_other_settings()
         &[1.0, 0.5],
         &all_runs,
         |_| {},
-        || steps += 1,
+        |n| steps += n,
     )
     .expect("whole experiment");
     let order: Vec<(f64, bool)> = all.iter().map(|r| (r.fraction, r.semi)).collect();
@@ -303,7 +311,7 @@ fn label_efficiency_runs_resume_from_the_work_folder_and_refuse_other_settings()
         &[1.0],
         &Execution::default(),
         |_| {},
-        || {},
+        |_| {},
     )
     .expect("in memory");
     assert!(
@@ -318,12 +326,21 @@ fn label_efficiency_runs_resume_from_the_work_folder_and_refuse_other_settings()
         iterations: 4,
         ..base.clone()
     };
-    let err = label_efficiency(&data, &val, &longer, &[1.0], &all_runs, |_| {}, || {})
+    let err = label_efficiency(&data, &val, &longer, &[1.0], &all_runs, |_| {}, |_| {})
         .expect_err("other settings")
         .to_string();
     assert!(
         err.contains("labels-100-supervised") && err.contains("iterations 3 (now 4)"),
         "{err}"
     );
+    // A job given a run the experiment does not have is refused, not idle.
+    let typo = Execution {
+        only: Some(vec!["labels-100-semi".into(), "labels-50-sup".into()]),
+        ..job.clone()
+    };
+    let err = label_efficiency(&data, &val, &base, &[1.0, 0.5], &typo, |_| {}, |_| {})
+        .expect_err("unknown run")
+        .to_string();
+    assert!(err.contains("\"labels-50-sup\" is no run"), "{err}");
     std::fs::remove_dir_all(&work).unwrap();
 }
