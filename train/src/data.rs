@@ -138,8 +138,32 @@ pub struct SyntheticSpec {
     pub box_jitter: bool,
     /// Camera range, metres.
     pub range_m: (f64, f64),
+    /// Camera elevation above the actor's horizon, degrees.
+    pub elevation_deg: (f64, f64),
     /// Actors, taken in turn: sequence `i` shows `actors[i % len]`.
     pub actors: Vec<ActorKind>,
+}
+
+impl SyntheticSpec {
+    /// The scene of sequence `s`: what [`Dataset::synthetic`] renders, for
+    /// tools that need the geometry behind a dataset's crops (a person when
+    /// `actors` is empty, which `synthetic` refuses).
+    pub fn scene_config(&self, s: u32) -> SceneConfig {
+        let seed = self.seed + s as u64;
+        SceneConfig {
+            seed,
+            width: self.width,
+            height: self.height,
+            actor: match self.actors.len() {
+                0 => ActorKind::Person,
+                n => self.actors[s as usize % n],
+            },
+            range_m: self.range_m,
+            elevation_deg: self.elevation_deg,
+            noise: 1.0 + (seed % 5) as f64,
+            ..SceneConfig::default()
+        }
+    }
 }
 
 impl Default for SyntheticSpec {
@@ -153,6 +177,7 @@ impl Default for SyntheticSpec {
             height: 360,
             box_jitter: true,
             range_m: (5.0, 60.0),
+            elevation_deg: (5.0, 75.0),
             actors: vec![ActorKind::Person, ActorKind::Car],
         }
     }
@@ -182,18 +207,8 @@ impl Dataset {
         }
         let mut crops = Vec::with_capacity((spec.sequences * spec.frames) as usize);
         for s in 0..spec.sequences {
-            let kind = spec.actors[s as usize % spec.actors.len()];
-            let seed = spec.seed + s as u64;
-            let cfg = SceneConfig {
-                seed,
-                width: spec.width,
-                height: spec.height,
-                actor: kind,
-                range_m: spec.range_m,
-                elevation_deg: (5.0, 75.0),
-                noise: 1.0 + (seed % 5) as f64,
-                ..SceneConfig::default()
-            };
+            let cfg = spec.scene_config(s);
+            let (kind, seed) = (cfg.actor, cfg.seed);
             let (w, h) = (cfg.width as usize, cfg.height as usize);
             let mut scene = Scene::new(cfg)?;
             let mut rgb = vec![0u8; w * h * 3];

@@ -62,14 +62,29 @@ pub fn rename_io(bytes: &[u8], input: &str, output: &str) -> Result<Vec<u8>, Exp
         .map_err(|e| ExportError::Proto(e.to_string()))
 }
 
+/// What the exported graph computes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Graph {
+    /// One forward pass ([`HeadingNet::forward`]).
+    #[default]
+    Plain,
+    /// The crop and its mirror image, averaged
+    /// ([`HeadingNet::forward_mirror_averaged`]): twice the inference cost.
+    MirrorAveraged,
+}
+
 /// The ONNX bytes of `model` (switched to validation mode first).
-pub fn to_onnx(model: &HeadingNet) -> Result<Vec<u8>, ExportError> {
+pub fn to_onnx(model: &HeadingNet, graph: Graph) -> Result<Vec<u8>, ExportError> {
     let model = model.valid();
     let device = Device::default();
     let s = hde_shm_types::CROP_SIZE;
     let sample = Tensor::<4>::zeros([1, 3, s, s], &device);
+    let forward = match graph {
+        Graph::Plain => HeadingNet::forward,
+        Graph::MirrorAveraged => HeadingNet::forward_mirror_averaged,
+    };
     let onnx = OnnxExporter::new()
-        .export(&model, sample, HeadingNet::forward)
+        .export(&model, sample, forward)
         .map_err(|e| ExportError::Capture(e.to_string()))?;
     rename_io(
         onnx.as_bytes(),
@@ -79,8 +94,8 @@ pub fn to_onnx(model: &HeadingNet) -> Result<Vec<u8>, ExportError> {
 }
 
 /// Writes `model` as ONNX to `path`.
-pub fn export(model: &HeadingNet, path: &Path) -> Result<(), ExportError> {
-    let bytes = to_onnx(model)?;
+pub fn export(model: &HeadingNet, graph: Graph, path: &Path) -> Result<(), ExportError> {
+    let bytes = to_onnx(model, graph)?;
     std::fs::write(path, bytes).map_err(|source| ExportError::Write {
         path: path.to_owned(),
         source,

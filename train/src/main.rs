@@ -7,6 +7,7 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use hde_scene::ActorKind;
 use hde_train::data::{Dataset, SyntheticSpec};
+use hde_train::export::Graph;
 use hde_train::train::{TrainConfig, Trainer};
 use indicatif::{ProgressBar, ProgressStyle};
 
@@ -47,6 +48,12 @@ enum Command {
         /// Output `.onnx`.
         #[arg(long)]
         out: PathBuf,
+        /// Export a graph that runs the network on the crop and on its
+        /// mirror image and averages the two (the mirror's vote for π − θ
+        /// turned back): about 2.5 points of accuracy on the validation set
+        /// for twice the inference time. Same contract, same weights.
+        #[arg(long)]
+        mirror_average: bool,
     },
 }
 
@@ -124,6 +131,14 @@ struct GenArgs {
     /// Rendered image height.
     #[arg(long, default_value_t = 360)]
     height: u32,
+    /// Camera range, metres: `MIN,MAX` (the scene refuses MIN < 2 or
+    /// MAX > 500).
+    #[arg(long, value_delimiter = ',', value_name = "MIN,MAX", default_values_t = [5.0, 60.0])]
+    range_m: Vec<f64>,
+    /// Camera elevation above the actor's horizon, degrees: `MIN,MAX`
+    /// (within 1–89).
+    #[arg(long, value_delimiter = ',', value_name = "MIN,MAX", default_values_t = [5.0, 75.0])]
+    elevation_deg: Vec<f64>,
 }
 
 #[derive(Args)]
@@ -215,6 +230,8 @@ fn gen(a: GenArgs) -> Result<()> {
         width: a.width,
         height: a.height,
         actors: a.actors,
+        range_m: pair(&a.range_m, "--range-m")?,
+        elevation_deg: pair(&a.elevation_deg, "--elevation-deg")?,
         ..SyntheticSpec::default()
     };
     let pb = bar(a.sequences as u64, "rendering");
@@ -229,6 +246,23 @@ fn gen(a: GenArgs) -> Result<()> {
         a.out.display()
     );
     Ok(())
+}
+
+/// The exported graph for `export --mirror-average`.
+fn graph(mirror_average: bool) -> Graph {
+    if mirror_average {
+        Graph::MirrorAveraged
+    } else {
+        Graph::Plain
+    }
+}
+
+/// `MIN,MAX` from a two-value flag.
+fn pair(v: &[f64], flag: &str) -> Result<(f64, f64)> {
+    match v {
+        [lo, hi] => Ok((*lo, *hi)),
+        _ => anyhow::bail!("{flag} takes two numbers, MIN,MAX (got {} values)", v.len()),
+    }
 }
 
 fn load(dir: &Path) -> Result<Dataset> {
@@ -316,7 +350,7 @@ fn train(a: TrainArgs) -> Result<()> {
     )?;
     pb.finish_and_clear();
     let onnx = a.out.join("model.onnx");
-    hde_train::export::export(&t.model, &onnx)?;
+    hde_train::export::export(&t.model, Graph::Plain, &onnx)?;
     eprintln!(
         "exported {} after {:.0} s of training",
         onnx.display(),
@@ -538,12 +572,13 @@ fn main() -> Result<()> {
             checkpoint: None,
             alpha,
             out,
+            mirror_average,
             ..
         } => {
             let device = burn::tensor::Device::default();
             device.seed(1);
             let model = hde_train::net::HeadingNet::new(alpha, &device);
-            hde_train::export::export(&model, &out)?;
+            hde_train::export::export(&model, graph(mirror_average), &out)?;
             eprintln!(
                 "exported an untrained alpha {alpha} network to {}",
                 out.display()
@@ -553,6 +588,7 @@ fn main() -> Result<()> {
         Command::Export {
             checkpoint: Some(checkpoint),
             out,
+            mirror_average,
             ..
         } => {
             let (m, _, s) = hde_train::train::checkpoint_paths(&checkpoint);
@@ -570,7 +606,7 @@ fn main() -> Result<()> {
             );
             let model = burn::module::Module::try_load_file(model, &m)
                 .map_err(|e| anyhow::anyhow!("{}: {e}", m.display()))?;
-            hde_train::export::export(&model, &out)?;
+            hde_train::export::export(&model, graph(mirror_average), &out)?;
             eprintln!("exported {}", out.display());
             Ok(())
         }

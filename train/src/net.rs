@@ -7,7 +7,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, PaddingConfig2d};
 use burn::tensor::activation::relu;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 
 /// Output channels (at α = 1) and stride of the 10 depthwise-separable
 /// blocks: MobileNetV1's first ten.
@@ -113,5 +113,25 @@ impl HeadingNet {
         let x = self.pool.forward(self.head.forward(x));
         let [n, c, _, _] = x.dims();
         self.fc.forward(x.reshape([n, c]))
+    }
+
+    /// [`forward`](Self::forward) on the crops and on their mirror images
+    /// (left–right), averaged. A mirrored crop shows the heading π − θ, so
+    /// the mirror's prediction `(c, s)` votes for `(−c, s)`. The result is
+    /// exactly mirror-equivariant and costs two forward passes; exported with
+    /// `hde-train export --mirror-average`.
+    pub fn forward_mirror_averaged(&self, x: Tensor<4>) -> Tensor<2> {
+        // A gather of the reversed column indices: burn-onnx 0.22 exports
+        // no `flip`.
+        let [_, _, _, w] = x.dims();
+        let reversed: Vec<i64> = (0..w as i64).rev().collect();
+        let idx = Tensor::<1, Int>::from_data(TensorData::new(reversed, [w]), &x.device());
+        let mirrored = x.clone().select(3, idx);
+        let a = self.forward(x);
+        let b = self.forward(mirrored);
+        let [n, _] = a.dims();
+        let cos = a.clone().slice([0..n, 0..1]) - b.clone().slice([0..n, 0..1]);
+        let sin = a.slice([0..n, 1..2]) + b.slice([0..n, 1..2]);
+        Tensor::cat(vec![cos, sin], 1).mul_scalar(0.5)
     }
 }

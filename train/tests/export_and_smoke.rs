@@ -9,6 +9,7 @@ use burn::module::Module;
 use burn::tensor::{Device, Tensor, TensorData};
 use hde_shm_types::CROP_TENSOR_LEN;
 use hde_train::data::{Dataset, SyntheticSpec};
+use hde_train::export::Graph;
 use hde_train::net::HeadingNet;
 use hde_train::train::{TrainConfig, Trainer};
 use rand::{Rng, SeedableRng};
@@ -76,7 +77,7 @@ fn onnx_weights_load_back_exactly_and_fine_tuning_starts_from_them() {
     let model = model_with_statistics(21);
     let dir = tmp("import");
     let path = dir.join("m.onnx");
-    hde_train::export::export(&model, &path).expect("export");
+    hde_train::export::export(&model, Graph::Plain, &path).expect("export");
     let fresh = HeadingNet::new(0.25, &Device::default().autodiff());
     assert_ne!(output(&fresh, 4), output(&model, 4), "a fresh net differs");
     let loaded = hde_train::import::load_onnx_weights(fresh, &path).expect("import");
@@ -118,7 +119,7 @@ fn exported_model_matches_burn_within_1e_4() {
     let model = model_with_statistics(11);
     let dir = tmp("export");
     let path = dir.join("m.onnx");
-    hde_train::export::export(&model, &path).expect("export");
+    hde_train::export::export(&model, Graph::Plain, &path).expect("export");
     let mut onnx = hde_daemon::model::HeadingModel::load(&ort(), &path, 1)
         .expect("exported model honours the contract");
     let valid = model.valid();
@@ -143,6 +144,74 @@ fn exported_model_matches_burn_within_1e_4() {
     }
     std::fs::remove_dir_all(&dir).unwrap();
     assert!(worst < 1e-4, "ONNX Runtime differs from burn by {worst}");
+}
+
+/// `x` (`[3, 192, 192]`) mirrored left–right.
+fn mirrored(x: &[f32]) -> Vec<f32> {
+    let s = 192;
+    let mut out = vec![0f32; x.len()];
+    for row in 0..3 * s {
+        for col in 0..s {
+            out[row * s + col] = x[row * s + s - 1 - col];
+        }
+    }
+    out
+}
+
+#[test]
+fn mirror_averaged_export_matches_burn_is_mirror_equivariant_and_loads_back() {
+    let _burn = burn_lock();
+    let device = Device::default();
+    let model = model_with_statistics(12);
+    let dir = tmp("mirror");
+    let path = dir.join("m.onnx");
+    hde_train::export::export(&model, Graph::MirrorAveraged, &path).expect("export");
+    let mut onnx = hde_daemon::model::HeadingModel::load(&ort(), &path, 1)
+        .expect("a mirror-averaged model honours the contract");
+    let valid = model.valid();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
+    let (mut worst_burn, mut worst_mirror, mut plain_vs_averaged) = (0f32, 0f32, 0f32);
+    for _ in 0..3 {
+        let x: Vec<f32> = (0..CROP_TENSOR_LEN)
+            .map(|_| rng.random_range(-1.0..1.0))
+            .collect();
+        let input =
+            || Tensor::<4>::from_data(TensorData::new(x.clone(), [1, 3, 192, 192]), &device);
+        let ours: Vec<f32> = valid
+            .forward_mirror_averaged(input())
+            .into_data()
+            .try_to_vec()
+            .unwrap();
+        let plain: Vec<f32> = valid.forward(input()).into_data().try_to_vec().unwrap();
+        let theirs = onnx.run(&x).unwrap();
+        let of_mirror = onnx.run(&mirrored(&x)).unwrap();
+        for k in 0..2 {
+            worst_burn = worst_burn.max((ours[k] - theirs[k]).abs());
+            plain_vs_averaged = plain_vs_averaged.max((plain[k] - ours[k]).abs());
+        }
+        // The mirror image shows π − θ: (c, s) → (−c, s).
+        worst_mirror = worst_mirror
+            .max((of_mirror[0] + theirs[0]).abs())
+            .max((of_mirror[1] - theirs[1]).abs());
+    }
+    assert!(
+        worst_burn < 1e-4,
+        "ONNX Runtime differs from burn by {worst_burn}"
+    );
+    assert!(
+        worst_mirror < 1e-5,
+        "not mirror-equivariant by {worst_mirror}"
+    );
+    assert!(
+        plain_vs_averaged > 1e-3,
+        "averaging changed nothing ({plain_vs_averaged}): the graph is not the averaged one"
+    );
+
+    // Fine-tuning from such a file finds every weight once.
+    let fresh = HeadingNet::new(0.25, &Device::default().autodiff());
+    let loaded = hde_train::import::load_onnx_weights(fresh, &path).expect("import");
+    assert_eq!(output(&loaded, 4), output(&model, 4));
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 fn tiny_data(seed: u64) -> Dataset {
@@ -230,7 +299,7 @@ fn smoke_training_is_reproducible_and_resumes_where_it_stopped() {
     }
     // The run exports a contract-honouring model.
     let onnx = dir_a.join("model.onnx");
-    hde_train::export::export(&a.model, &onnx).unwrap();
+    hde_train::export::export(&a.model, Graph::Plain, &onnx).unwrap();
     let m = hde_train::eval::evaluate_onnx(&ort(), &onnx, &val).unwrap();
     assert_eq!(m.all.n, val.labeled().len());
     std::fs::remove_dir_all(&dir_a).unwrap();
