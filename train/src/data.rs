@@ -569,6 +569,31 @@ mod tests {
     }
 
     #[test]
+    fn the_spec_sets_the_scenes_range_and_elevation() {
+        let spec = SyntheticSpec {
+            seed: 31,
+            sequences: 4,
+            range_m: (40.0, 60.0),
+            elevation_deg: (55.0, 75.0),
+            ..SyntheticSpec::default()
+        };
+        for s in 0..spec.sequences {
+            let mut scene = Scene::new(spec.scene_config(s)).unwrap();
+            for f in 0..24 {
+                let t = scene.state_at(f * 3).truth;
+                // The rig's own smoothing lets both stray a little (as the
+                // scene crate's tests allow).
+                assert!(t.range_m > 39.0 && t.range_m < 61.5, "range {}", t.range_m);
+                assert!(
+                    t.elevation_deg > 54.0 && t.elevation_deg < 76.0,
+                    "elevation {}",
+                    t.elevation_deg
+                );
+            }
+        }
+    }
+
+    #[test]
     fn datasets_round_trip_through_disk() {
         let d = tiny();
         assert_eq!(d.crops.len(), 8);

@@ -191,6 +191,11 @@ struct TrainArgs {
     /// Checkpoint every N iterations.
     #[arg(long, default_value_t = 250)]
     checkpoint_every: u64,
+    /// Normalise by the batch norms' running statistics in training too, as
+    /// in inference (their scale and shift still train): for fine-tuning a
+    /// trained model, whose statistics are already right.
+    #[arg(long, requires = "init")]
+    freeze_batch_norm: bool,
 }
 
 #[derive(Args)]
@@ -306,6 +311,7 @@ fn train(a: TrainArgs) -> Result<()> {
         seed: a.seed,
         validate_every: a.validate_every,
         checkpoint_every: a.checkpoint_every,
+        freeze_batch_norm: a.freeze_batch_norm,
         ..TrainConfig::default()
     };
     let init = a.init.as_ref().map(|d| {
@@ -331,7 +337,7 @@ fn train(a: TrainArgs) -> Result<()> {
         },
         |p| {
             let line = format!(
-                "iter {:6}  train mse {:.4}  cont {:.4}  val mse {:.4}  AngleDiff {:.1} deg  acc22.5 {:.3}  acc45 {:.3}  ({:.0} s)",
+                "iter {:6}  train |y-f(x)|^2 {:.4}  cont {:.4}  val mse {:.4}  AngleDiff {:.1} deg  acc22.5 {:.3}  acc45 {:.3}  ({:.0} s)",
                 p.iteration,
                 p.train_mse,
                 p.train_continuity,

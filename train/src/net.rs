@@ -2,7 +2,7 @@
 //! 3×3 convolution, then 10 depthwise-separable blocks), one more convolution
 //! and a fully connected layer to `(cos θ, sin θ)`; width multiplier α.
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, PaddingConfig2d};
@@ -55,6 +55,11 @@ impl ConvBn {
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
         relu(self.bn.forward(self.conv.forward(x)))
     }
+
+    fn freeze_statistics(mut self) -> ConvBn {
+        self.bn.training = Param::from_bool(false);
+        self
+    }
 }
 
 /// One depthwise-separable block: depthwise 3×3, then pointwise 1×1.
@@ -101,6 +106,28 @@ impl HeadingNet {
             head: ConvBn::new(c, head_c, 3, 2, 1, device),
             pool: AdaptiveAvgPool2dConfig::new([1, 1]).init(),
             fc: LinearConfig::new(head_c, 2).init(device),
+        }
+    }
+
+    /// The same network with every batch norm normalising by its running
+    /// statistics in training too, as it does in inference; scale and shift
+    /// still train. For fine-tuning: batch statistics of 16 crops plus one
+    /// sequence's near-identical frames differ from the running ones, so a
+    /// network trained through them is not quite the one exported.
+    pub fn with_frozen_statistics(self) -> HeadingNet {
+        HeadingNet {
+            stem: self.stem.freeze_statistics(),
+            blocks: self
+                .blocks
+                .into_iter()
+                .map(|b| Separable {
+                    depthwise: b.depthwise.freeze_statistics(),
+                    pointwise: b.pointwise.freeze_statistics(),
+                })
+                .collect(),
+            head: self.head.freeze_statistics(),
+            pool: self.pool,
+            fc: self.fc,
         }
     }
 

@@ -45,6 +45,10 @@ pub struct TrainConfig {
     pub validate_every: u64,
     /// Checkpoint every this many iterations (0 = only at the end).
     pub checkpoint_every: u64,
+    /// Batch norm normalises by its running statistics in training too
+    /// ([`HeadingNet::with_frozen_statistics`]): for fine-tuning.
+    #[serde(default)]
+    pub freeze_batch_norm: bool,
 }
 
 impl Default for TrainConfig {
@@ -62,6 +66,7 @@ impl Default for TrainConfig {
             seed: 1,
             validate_every: 100,
             checkpoint_every: 250,
+            freeze_batch_norm: false,
         }
     }
 }
@@ -106,7 +111,9 @@ pub enum TrainError {
 pub struct CurvePoint {
     /// Iteration.
     pub iteration: u64,
-    /// Training loss (labeled part) averaged since the previous point.
+    /// Training loss (labeled part) averaged since the previous point: the
+    /// paper's per-sample ‖y − f(x)‖², twice the validation MSE's scale
+    /// (a mean over both components, as [`crate::eval`] reports it).
     pub train_mse: f64,
     /// Continuity loss averaged since the previous point.
     pub train_continuity: f64,
@@ -217,6 +224,9 @@ impl Trainer {
                 optim = optim.load(&o).map_err(|e| ck(&o, e.to_string()))?;
                 state = Some(st);
             }
+        }
+        if config.freeze_batch_norm {
+            model = model.with_frozen_statistics();
         }
         Ok(Trainer {
             config,

@@ -214,6 +214,72 @@ fn mirror_averaged_export_matches_burn_is_mirror_equivariant_and_loads_back() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Largest absolute difference of two outputs.
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+/// Two fixed pseudo-random crops.
+fn two_crops(device: &Device) -> Tensor<4> {
+    let x: Vec<f32> = (0..2 * CROP_TENSOR_LEN)
+        .map(|i| ((i * 5 + 3) % 17) as f32 / 8.5 - 1.0)
+        .collect();
+    Tensor::<4>::from_data(TensorData::new(x, [2, 3, 192, 192]), device)
+}
+
+/// The network's outputs on two fixed crops, in a training-mode forward
+/// pass (on the autodiff device, so batch norm may use batch statistics).
+fn training_forward(model: &HeadingNet) -> Vec<f32> {
+    model
+        .forward(two_crops(&Device::default().autodiff()))
+        .into_data()
+        .try_to_vec()
+        .unwrap()
+}
+
+/// The same, in inference mode.
+fn inference_forward(model: &HeadingNet) -> Vec<f32> {
+    model
+        .valid()
+        .forward(two_crops(&Device::default()))
+        .into_data()
+        .try_to_vec()
+        .unwrap()
+}
+
+#[test]
+fn fine_tuning_with_frozen_batch_norm_trains_the_network_it_exports() {
+    let _burn = burn_lock();
+    let model = model_with_statistics(13);
+    // Unfrozen, a training-mode pass normalises by the batch's statistics.
+    assert!(max_diff(&training_forward(&model), &inference_forward(&model)) > 1e-3);
+    let frozen = model.with_frozen_statistics();
+    assert!(max_diff(&training_forward(&frozen), &inference_forward(&frozen)) < 1e-5);
+
+    // Through the trainer: the weights move, the statistics do not.
+    let dir = tmp("frozen");
+    let init = dir.join("init.onnx");
+    hde_train::export::export(&frozen, Graph::Plain, &init).unwrap();
+    let config = TrainConfig {
+        freeze_batch_norm: true,
+        ..smoke_config(3)
+    };
+    let mut t = Trainer::new(config, None, Some(&init)).unwrap();
+    let before = inference_forward(&t.model);
+    t.run(&tiny_data(100), &tiny_data(200), None, |_, _, _| {}, |_| {})
+        .unwrap();
+    let after = inference_forward(&t.model);
+    assert!(max_diff(&before, &after) > 1e-4, "the weights trained");
+    assert!(
+        max_diff(&training_forward(&t.model), &after) < 1e-5,
+        "still frozen after training"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 fn tiny_data(seed: u64) -> Dataset {
     Dataset::synthetic(
         &SyntheticSpec {
