@@ -1,0 +1,57 @@
+//! The bundled default model reproduces its model card: the held-out test
+//! set is rendered again from its seeds (`hde-train gen-synthetic --out
+//! runs/data/test --seed 9000 --sequences 40 --frames 12 --step 7`; PNG is
+//! lossless, so the crops are the ones `eval` reads from disk) and scored
+//! through ONNX Runtime, the daemon's own path. A retrained default that
+//! forgets to update `models/heading-mobilenet-a025.md` fails here, and so
+//! does a generator change that moves the test set under the card.
+
+use std::path::PathBuf;
+
+use hde_train::data::{Dataset, SyntheticSpec};
+
+/// The card's table: (class, crops, within 22.5°, within 45°, MSE).
+const CARD: [(&str, usize, usize, usize, f64); 3] = [
+    ("all", 477, 378, 416, 0.140),
+    ("person", 237, 149, 181, 0.236),
+    ("car", 240, 229, 235, 0.044),
+];
+
+#[test]
+fn the_default_model_scores_what_its_card_says_on_the_held_out_set() {
+    let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
+    let lib = root
+        .join(".deps/onnxruntime")
+        .join(hde_daemon::paths::ORT_LIBRARY);
+    let lib = hde_daemon::paths::ort_library(Some(&lib), "")
+        .expect("ONNX Runtime library: run `make setup`");
+    let model = root.join("models").join(hde_daemon::paths::DEFAULT_MODEL);
+    let spec = SyntheticSpec {
+        seed: 9000,
+        sequences: 40,
+        frames: 12,
+        step: 7,
+        ..SyntheticSpec::default()
+    };
+    let data = Dataset::synthetic(&spec, |_| {}).expect("render the test set");
+    let preds = hde_train::eval::predict_onnx(&lib, &model, &data).expect("inference");
+    let m = hde_train::eval::metrics(&data, &preds);
+    for (name, n, within_22, within_45, mse) in CARD {
+        let c = match name {
+            "all" => &m.all,
+            "person" => &m.person,
+            _ => &m.car,
+        };
+        let count = |share: f64| (share * c.n as f64).round() as usize;
+        assert_eq!(
+            (c.n, count(c.acc_22_5), count(c.acc_45)),
+            (n, within_22, within_45),
+            "{name}: crops, within 22.5°, within 45° (card: {n}, {within_22}, {within_45}): {c:?}"
+        );
+        assert!(
+            (c.mse - mse).abs() < 5e-4,
+            "{name}: MSE {:.4}, card {mse}",
+            c.mse
+        );
+    }
+}
