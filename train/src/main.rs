@@ -50,8 +50,9 @@ enum Command {
         out: PathBuf,
         /// Export a graph that runs the network on the crop and on its
         /// mirror image and averages the two (the mirror's vote for π − θ
-        /// turned back): about 2.5 points of accuracy on the validation set
-        /// for twice the inference time. Same contract, same weights.
+        /// turned back): exactly mirror-equivariant, twice the inference
+        /// time, same contract and weights. Whether it is more accurate
+        /// depends on the model: measure it on validation data (`eval`).
         #[arg(long)]
         mirror_average: bool,
     },
