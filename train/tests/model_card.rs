@@ -12,9 +12,9 @@ use hde_train::data::{Dataset, SyntheticSpec};
 
 /// The card's table: (class, crops, within 22.5°, within 45°, MSE).
 const CARD: [(&str, usize, usize, usize, f64); 3] = [
-    ("all", 477, 378, 416, 0.140),
-    ("person", 237, 149, 181, 0.236),
-    ("car", 240, 229, 235, 0.044),
+    ("all", 477, 386, 431, 0.1164),
+    ("person", 237, 163, 196, 0.1808),
+    ("car", 240, 223, 235, 0.0529),
 ];
 
 #[test]
