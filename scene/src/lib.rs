@@ -368,16 +368,8 @@ fn truth_of(
             }
         }
     }
-    let ground = Point3::new(actor.x, actor.y, 0.0);
-    let dir = Vector3::new(actor.heading.cos(), actor.heading.sin(), 0.0);
-    let theta_image = match (
-        camera.project(&ground),
-        camera.project(&(ground + dir * 0.05)),
-    ) {
-        (Some((u0, v0)), Some((u1, v1))) => (-(v1 - v0)).atan2(u1 - u0),
-        _ => f64::NAN,
-    };
-    let to_cam = camera.centre() - ground;
+    let theta_image = theta_image(camera, [actor.x, actor.y], actor.heading).unwrap_or(f64::NAN);
+    let to_cam = camera.centre() - Point3::new(actor.x, actor.y, 0.0);
     let range_m = to_cam.norm();
     let elevation_deg = (to_cam.z / range_m).asin().to_degrees();
     let (w, h) = (cfg.width as f64, cfg.height as f64);
@@ -391,6 +383,19 @@ fn truth_of(
         elevation_deg,
         visible,
     }
+}
+
+/// θ_image (DESIGN.md) of a ground heading `theta_world` at ground point
+/// `at`: the direction in the image of the projected 5 cm ground vector,
+/// counter-clockwise on screen. `None` when either end is behind the camera.
+/// What the generator's ground truth uses; tools that ask what another
+/// heading would look like call it too.
+pub fn theta_image(camera: &PinholeCamera, at: [f64; 2], theta_world: f64) -> Option<f64> {
+    let ground = Point3::new(at[0], at[1], 0.0);
+    let dir = Vector3::new(theta_world.cos(), theta_world.sin(), 0.0);
+    let (u0, v0) = camera.project(&ground)?;
+    let (u1, v1) = camera.project(&(ground + dir * 0.05))?;
+    Some((-(v1 - v0)).atan2(u1 - u0))
 }
 
 /// Wraps an angle to (−π, π].

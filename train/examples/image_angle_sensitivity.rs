@@ -18,53 +18,24 @@
 //!     --seed 9000 --sequences 40 --frames 12 --step 7
 //! ```
 //!
-//! The defaults are the model card's held-out test set.
+//! (the flags of the model card's held-out test set; the others are
+//! `gen-synthetic`'s, with the same defaults).
 
 use anyhow::{Context, Result};
 use clap::Parser;
-use hde_scene::{wrap_angle, ActorKind, FrameState, Scene};
-use hde_train::data::SyntheticSpec;
-use nalgebra::{Point3, Vector3};
+use hde_scene::{theta_image, wrap_angle, ActorKind, Scene};
+use hde_train::cli::SyntheticArgs;
 
 #[derive(Parser)]
 #[command(
     about = "Share of a synthetic set's frames on which a ground-heading error of ±δ stays within 22.5° in the image"
 )]
 struct Args {
-    /// Seed of the first sequence (as gen-synthetic).
-    #[arg(long, default_value_t = 9000)]
-    seed: u64,
-    /// Sequences (as gen-synthetic).
-    #[arg(long, default_value_t = 40)]
-    sequences: u32,
-    /// Actor kinds, taken in turn (as gen-synthetic).
-    #[arg(long, value_delimiter = ',', default_value = "person,car")]
-    actors: Vec<String>,
-    /// Crops per sequence (as gen-synthetic).
-    #[arg(long, default_value_t = 12)]
-    frames: u32,
-    /// Simulation frames between crops (as gen-synthetic).
-    #[arg(long, default_value_t = 7)]
-    step: u64,
-    /// Rendered image width (as gen-synthetic).
-    #[arg(long, default_value_t = 480)]
-    width: u32,
-    /// Rendered image height (as gen-synthetic).
-    #[arg(long, default_value_t = 360)]
-    height: u32,
+    #[command(flatten)]
+    synthetic: SyntheticArgs,
     /// Ground-heading errors to try, degrees.
     #[arg(long, value_delimiter = ',', default_value = "5,10,15,20")]
     delta_deg: Vec<f64>,
-}
-
-/// θ_image of ground heading `phi` for the actor of `st` (the generator's
-/// own definition: the projected 5 cm ground vector at the actor's centre).
-fn theta_image(st: &FrameState, phi: f64) -> Option<f64> {
-    let ground = Point3::new(st.actor.x, st.actor.y, 0.0);
-    let dir = Vector3::new(phi.cos(), phi.sin(), 0.0);
-    let (u0, v0) = st.camera.project(&ground)?;
-    let (u1, v1) = st.camera.project(&(ground + dir * 0.05))?;
-    Some((-(v1 - v0)).atan2(u1 - u0))
 }
 
 /// Frames of one group: per δ, how many stay within 22.5°.
@@ -76,21 +47,7 @@ struct Tally {
 
 fn main() -> Result<()> {
     let a = Args::parse();
-    let actors = a
-        .actors
-        .iter()
-        .map(|n| ActorKind::from_name(n).with_context(|| format!("unknown actor kind {n:?}")))
-        .collect::<Result<Vec<_>>>()?;
-    let spec = SyntheticSpec {
-        seed: a.seed,
-        sequences: a.sequences,
-        frames: a.frames,
-        step: a.step,
-        width: a.width,
-        height: a.height,
-        actors,
-        ..SyntheticSpec::default()
-    };
+    let spec = a.synthetic.spec();
     let bands = [(0.0, 30.0), (30.0, 55.0), (55.0, 90.0)];
     let tol = 22.5f64.to_radians();
     // [class][band + 1 for "all elevations"]
@@ -112,7 +69,8 @@ fn main() -> Result<()> {
                 .iter()
                 .map(|d| {
                     [-1.0, 1.0].iter().all(|sign| {
-                        theta_image(&st, st.truth.theta_world + sign * d.to_radians())
+                        let wrong = st.truth.theta_world + sign * d.to_radians();
+                        theta_image(&st.camera, [st.actor.x, st.actor.y], wrong)
                             .is_some_and(|t| wrap_angle(t - truth).abs() < tol)
                     })
                 })

@@ -39,6 +39,17 @@ pub struct Metrics {
     pub car: ClassMetrics,
 }
 
+impl Metrics {
+    /// `("all", …)`, `("person", …)`, `("car", …)`: the rows of a report.
+    pub fn rows(&self) -> [(&'static str, &ClassMetrics); 3] {
+        [
+            ("all", &self.all),
+            ("person", &self.person),
+            ("car", &self.car),
+        ]
+    }
+}
+
 #[derive(Default)]
 struct Acc {
     n: usize,

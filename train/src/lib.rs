@@ -11,11 +11,13 @@
 //!   through ONNX Runtime on the exported model;
 //! * [`export`]: ONNX honouring the daemon's model contract, and [`import`]
 //!   its weights back for fine-tuning a shipped model;
-//! * [`experiment`]: the label-efficiency experiment of the paper's Figure 4.
+//! * [`experiment`]: the label-efficiency experiment of the paper's Figure 4;
+//! * [`cli`]: flags shared by `hde-train` and the example programs.
 //!
 //! burn stays out of the daemon: this crate depends on the daemon's library
 //! (for the crop kernel and the ONNX Runtime path), never the other way.
 
+pub mod cli;
 pub mod data;
 pub mod eval;
 pub mod experiment;

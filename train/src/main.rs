@@ -5,8 +5,8 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
-use hde_scene::ActorKind;
-use hde_train::data::{Dataset, SyntheticSpec};
+use hde_train::cli::SyntheticArgs;
+use hde_train::data::Dataset;
 use hde_train::export::Graph;
 use hde_train::train::{TrainConfig, Trainer};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -110,36 +110,8 @@ struct GenArgs {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
-    /// Seed of the first sequence.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Sequences (showing the --actors in turn).
-    #[arg(long, default_value_t = 40)]
-    sequences: u32,
-    /// Actor kinds, taken in turn per sequence: `person,car` alternates,
-    /// `person` renders persons only.
-    #[arg(long, value_delimiter = ',', default_value = "person,car", value_parser = actor_kind)]
-    actors: Vec<ActorKind>,
-    /// Crops per sequence.
-    #[arg(long, default_value_t = 24)]
-    frames: u32,
-    /// Simulation frames (30 fps) between crops.
-    #[arg(long, default_value_t = 3)]
-    step: u64,
-    /// Rendered image width.
-    #[arg(long, default_value_t = 480)]
-    width: u32,
-    /// Rendered image height.
-    #[arg(long, default_value_t = 360)]
-    height: u32,
-    /// Camera range, metres: `MIN,MAX` (the scene refuses MIN < 2 or
-    /// MAX > 500).
-    #[arg(long, value_delimiter = ',', value_name = "MIN,MAX", default_values_t = [5.0, 60.0])]
-    range_m: Vec<f64>,
-    /// Camera elevation above the actor's horizon, degrees: `MIN,MAX`
-    /// (within 1–89).
-    #[arg(long, value_delimiter = ',', value_name = "MIN,MAX", default_values_t = [5.0, 75.0])]
-    elevation_deg: Vec<f64>,
+    #[command(flatten)]
+    synthetic: SyntheticArgs,
 }
 
 #[derive(Args)]
@@ -228,19 +200,8 @@ fn bar(len: u64, what: &str) -> ProgressBar {
 }
 
 fn gen(a: GenArgs) -> Result<()> {
-    let spec = SyntheticSpec {
-        seed: a.seed,
-        sequences: a.sequences,
-        frames: a.frames,
-        step: a.step,
-        width: a.width,
-        height: a.height,
-        actors: a.actors,
-        range_m: pair(&a.range_m, "--range-m")?,
-        elevation_deg: pair(&a.elevation_deg, "--elevation-deg")?,
-        ..SyntheticSpec::default()
-    };
-    let pb = bar(a.sequences as u64, "rendering");
+    let spec = a.synthetic.spec();
+    let pb = bar(spec.sequences as u64, "rendering");
     let data = Dataset::synthetic(&spec, |s| pb.set_position(s as u64))?;
     pb.finish_and_clear();
     data.write(&a.out)
@@ -248,7 +209,7 @@ fn gen(a: GenArgs) -> Result<()> {
     eprintln!(
         "{} crops in {} sequences written to {}",
         data.crops.len(),
-        a.sequences,
+        spec.sequences,
         a.out.display()
     );
     Ok(())
@@ -263,14 +224,6 @@ fn graph(mirror_average: bool) -> Graph {
     }
 }
 
-/// `MIN,MAX` from a two-value flag.
-fn pair(v: &[f64], flag: &str) -> Result<(f64, f64)> {
-    match v {
-        [lo, hi] => Ok((*lo, *hi)),
-        _ => anyhow::bail!("{flag} takes two numbers, MIN,MAX (got {} values)", v.len()),
-    }
-}
-
 fn load(dir: &Path) -> Result<Dataset> {
     Dataset::read(dir).with_context(|| format!("reading dataset {}", dir.display()))
 }
@@ -282,11 +235,6 @@ fn load_all(dirs: &[PathBuf]) -> Result<Dataset> {
         data.append(load(d)?);
     }
     Ok(data)
-}
-
-fn actor_kind(s: &str) -> Result<ActorKind, String> {
-    ActorKind::from_name(s)
-        .ok_or_else(|| format!("{s:?} is not an actor kind: expected person or car"))
 }
 
 fn train(a: TrainArgs) -> Result<()> {
@@ -379,7 +327,7 @@ fn eval(a: EvalArgs) -> Result<()> {
             );
         }
     }
-    for (name, c) in [("all", &m.all), ("person", &m.person), ("car", &m.car)] {
+    for (name, c) in m.rows() {
         eprintln!(
             "{name:6}  n {:5}  MSE {:.4}  AngleDiff {:.4} rad ({:.1} deg)  acc<22.5 {:.3}  acc<45 {:.3}",
             c.n, c.mse, c.angle_diff_rad, c.angle_diff_deg, c.acc_22_5, c.acc_45

@@ -54,21 +54,27 @@ fn model_with_statistics(seed: u64) -> HeadingNet {
     model
 }
 
+/// A pseudo-random normalised crop, values in [−1, 1).
+fn random_crop(rng: &mut rand_chacha::ChaCha8Rng) -> Vec<f32> {
+    (0..CROP_TENSOR_LEN)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect()
+}
+
+/// `forward` (of a network in inference mode) on the single crop `x`.
+fn burn_output(forward: impl Fn(Tensor<4>) -> Tensor<2>, x: &[f32]) -> Vec<f32> {
+    let input = Tensor::<4>::from_data(
+        TensorData::new(x.to_vec(), [1, 3, 192, 192]),
+        &Device::default(),
+    );
+    forward(input).into_data().try_to_vec().unwrap()
+}
+
 /// The network's output on a deterministic pseudo-random crop.
 fn output(model: &HeadingNet, seed: u64) -> Vec<f32> {
-    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
-    let x: Vec<f32> = (0..CROP_TENSOR_LEN)
-        .map(|_| rng.random_range(-1.0..1.0))
-        .collect();
-    model
-        .valid()
-        .forward(Tensor::<4>::from_data(
-            TensorData::new(x, [1, 3, 192, 192]),
-            &Device::default(),
-        ))
-        .into_data()
-        .try_to_vec()
-        .unwrap()
+    let x = random_crop(&mut rand_chacha::ChaCha8Rng::seed_from_u64(seed));
+    let valid = model.valid();
+    burn_output(|t| valid.forward(t), &x)
 }
 
 #[test]
@@ -126,17 +132,8 @@ fn exported_model_matches_burn_within_1e_4() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
     let mut worst = 0f32;
     for _ in 0..3 {
-        let x: Vec<f32> = (0..CROP_TENSOR_LEN)
-            .map(|_| rng.random_range(-1.0..1.0))
-            .collect();
-        let ours: Vec<f32> = valid
-            .forward(Tensor::<4>::from_data(
-                TensorData::new(x.clone(), [1, 3, 192, 192]),
-                &device,
-            ))
-            .into_data()
-            .try_to_vec()
-            .unwrap();
+        let x = random_crop(&mut rng);
+        let ours = burn_output(|t| valid.forward(t), &x);
         let theirs = onnx.run(&x).unwrap();
         for k in 0..2 {
             worst = worst.max((ours[k] - theirs[k]).abs());
@@ -161,7 +158,6 @@ fn mirrored(x: &[f32]) -> Vec<f32> {
 #[test]
 fn mirror_averaged_export_matches_burn_is_mirror_equivariant_and_loads_back() {
     let _burn = burn_lock();
-    let device = Device::default();
     let model = model_with_statistics(12);
     let dir = tmp("mirror");
     let path = dir.join("m.onnx");
@@ -172,17 +168,9 @@ fn mirror_averaged_export_matches_burn_is_mirror_equivariant_and_loads_back() {
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);
     let (mut worst_burn, mut worst_mirror, mut plain_vs_averaged) = (0f32, 0f32, 0f32);
     for _ in 0..3 {
-        let x: Vec<f32> = (0..CROP_TENSOR_LEN)
-            .map(|_| rng.random_range(-1.0..1.0))
-            .collect();
-        let input =
-            || Tensor::<4>::from_data(TensorData::new(x.clone(), [1, 3, 192, 192]), &device);
-        let ours: Vec<f32> = valid
-            .forward_mirror_averaged(input())
-            .into_data()
-            .try_to_vec()
-            .unwrap();
-        let plain: Vec<f32> = valid.forward(input()).into_data().try_to_vec().unwrap();
+        let x = random_crop(&mut rng);
+        let ours = burn_output(|t| valid.forward_mirror_averaged(t), &x);
+        let plain = burn_output(|t| valid.forward(t), &x);
         let theirs = onnx.run(&x).unwrap();
         let of_mirror = onnx.run(&mirrored(&x)).unwrap();
         for k in 0..2 {

@@ -10,11 +10,14 @@ use std::path::PathBuf;
 
 use hde_train::data::{Dataset, SyntheticSpec};
 
-/// The card's table: (class, crops, within 22.5°, within 45°, MSE).
-const CARD: [(&str, usize, usize, usize, f64); 3] = [
-    ("all", 477, 386, 431, 0.1164),
-    ("person", 237, 163, 196, 0.1808),
-    ("car", 240, 223, 235, 0.0529),
+/// One row of the card's table: crops, within 22.5°, within 45°, MSE.
+type Row = (usize, usize, usize, f64);
+
+/// The card's table, rows all, person, car.
+const CARD: [Row; 3] = [
+    (477, 386, 431, 0.1164),
+    (237, 163, 196, 0.1808),
+    (240, 223, 235, 0.0529),
 ];
 
 #[test]
@@ -36,12 +39,7 @@ fn the_default_model_scores_what_its_card_says_on_the_held_out_set() {
     let data = Dataset::synthetic(&spec, |_| {}).expect("render the test set");
     let preds = hde_train::eval::predict_onnx(&lib, &model, &data).expect("inference");
     let m = hde_train::eval::metrics(&data, &preds);
-    for (name, n, within_22, within_45, mse) in CARD {
-        let c = match name {
-            "all" => &m.all,
-            "person" => &m.person,
-            _ => &m.car,
-        };
+    for ((name, c), (n, within_22, within_45, mse)) in m.rows().into_iter().zip(CARD) {
         let count = |share: f64| (share * c.n as f64).round() as usize;
         assert_eq!(
             (c.n, count(c.acc_22_5), count(c.acc_45)),
@@ -49,7 +47,8 @@ fn the_default_model_scores_what_its_card_says_on_the_held_out_set() {
             "{name}: crops, within 22.5°, within 45° (card: {n}, {within_22}, {within_45}): {c:?}"
         );
         assert!(
-            (c.mse - mse).abs() < 5e-4,
+            // The card gives four decimals.
+            (c.mse - mse).abs() <= 5e-5,
             "{name}: MSE {:.4}, card {mse}",
             c.mse
         );
