@@ -35,15 +35,17 @@ enum Command {
     },
     /// Export a checkpoint to ONNX.
     Export {
-        /// Checkpoint folder (from `train --out`).
+        /// Checkpoint folder (from `train --out`), or an exported .onnx
+        /// model to export again (e.g. with or without --mirror-average).
         #[arg(long, required_unless_present = "untrained")]
         checkpoint: Option<PathBuf>,
         /// Export a freshly initialised network of width --alpha instead
         /// (same graph and cost as a trained one: for benchmarks).
         #[arg(long, conflicts_with = "checkpoint")]
         untrained: bool,
-        /// Width multiplier of --untrained.
-        #[arg(long, default_value_t = 0.25, requires = "untrained")]
+        /// Width multiplier of --untrained, or of the network in an .onnx
+        /// --checkpoint (a run folder records its own).
+        #[arg(long, default_value_t = 0.25)]
         alpha: f64,
         /// Output `.onnx`.
         #[arg(long)]
@@ -169,6 +171,11 @@ struct TrainArgs {
     /// trained model, whose statistics are already right.
     #[arg(long, requires = "init")]
     freeze_batch_norm: bool,
+    /// Draw each labeled crop's class first, uniformly over the classes in
+    /// the data, then a crop of that class: cars are seen as often as
+    /// persons even when most crops are persons.
+    #[arg(long)]
+    balance_classes: bool,
 }
 
 #[derive(Args)]
@@ -261,6 +268,7 @@ fn train(a: TrainArgs) -> Result<()> {
         validate_every: a.validate_every,
         checkpoint_every: a.checkpoint_every,
         freeze_batch_norm: a.freeze_batch_norm,
+        balance_classes: a.balance_classes,
         ..TrainConfig::default()
     };
     let init = a.init.as_ref().map(|d| {
@@ -542,25 +550,29 @@ fn main() -> Result<()> {
         }
         Command::Export {
             checkpoint: Some(checkpoint),
+            alpha,
             out,
             mirror_average,
             ..
         } => {
-            let (m, _, s) = hde_train::train::checkpoint_paths(&checkpoint);
-            if !s.is_file() {
-                bail!(
-                    "{} holds no checkpoint (state.json missing)",
-                    checkpoint.display()
-                );
-            }
-            let state: hde_train::train::CheckpointState =
-                serde_json::from_str(&std::fs::read_to_string(&s)?)?;
-            let model = hde_train::net::HeadingNet::new(
-                state.config.alpha,
-                &burn::tensor::Device::default(),
-            );
-            let model = burn::module::Module::try_load_file(model, &m)
-                .map_err(|e| anyhow::anyhow!("{}: {e}", m.display()))?;
+            let device = burn::tensor::Device::default();
+            let model = if checkpoint.extension().is_some_and(|e| e == "onnx") {
+                let model = hde_train::net::HeadingNet::new(alpha, &device);
+                hde_train::train::load_weights(model, &checkpoint)?
+            } else {
+                let (m, _, s) = hde_train::train::checkpoint_paths(&checkpoint);
+                if !s.is_file() {
+                    bail!(
+                        "{} holds no checkpoint (state.json missing): give a run folder \
+                         of `train --out` or an exported .onnx model",
+                        checkpoint.display()
+                    );
+                }
+                let state: hde_train::train::CheckpointState =
+                    serde_json::from_str(&std::fs::read_to_string(&s)?)?;
+                let model = hde_train::net::HeadingNet::new(state.config.alpha, &device);
+                hde_train::train::load_weights(model, &m)?
+            };
             hde_train::export::export(&model, graph(mirror_average), &out)?;
             eprintln!("exported {}", out.display());
             Ok(())

@@ -14,7 +14,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
-use crate::data::{push_tensor, Augment, Dataset};
+use crate::data::{push_tensor, Augment, Class, Dataset};
 use crate::loss::{self, Continuity};
 use crate::net::HeadingNet;
 
@@ -49,6 +49,11 @@ pub struct TrainConfig {
     /// ([`HeadingNet::with_frozen_statistics`]): for fine-tuning.
     #[serde(default)]
     pub freeze_batch_norm: bool,
+    /// Draw each labeled crop's class first, uniformly over the classes the
+    /// data has, then a crop of that class ([`LabeledSampler`]): a class
+    /// that is a small share of the data is seen as often as the others.
+    #[serde(default)]
+    pub balance_classes: bool,
 }
 
 impl Default for TrainConfig {
@@ -67,6 +72,7 @@ impl Default for TrainConfig {
             validate_every: 100,
             checkpoint_every: 250,
             freeze_batch_norm: false,
+            balance_classes: false,
         }
     }
 }
@@ -104,6 +110,59 @@ pub enum TrainError {
     /// Fine-tuning from an exported ONNX model.
     #[error(transparent)]
     Import(#[from] crate::import::ImportError),
+}
+
+/// How a labeled batch is drawn from the labeled crops: uniformly over the
+/// crops, or (balanced) uniformly over the classes and then over that class's
+/// crops.
+///
+/// ```
+/// use hde_train::train::LabeledSampler;
+/// use rand::SeedableRng;
+///
+/// // Crops 0..3 are persons (class 1), crop 3 is the one car (class 2).
+/// let s = LabeledSampler::new(vec![(0, 1), (1, 1), (2, 1), (3, 2)], true);
+/// let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(1);
+/// let cars = (0..1000).filter(|_| s.draw(&mut rng) == 3).count();
+/// assert!((400..600).contains(&cars)); // half the draws, not a quarter
+/// ```
+#[derive(Debug, Clone)]
+pub struct LabeledSampler {
+    /// Crop indices, one group per class (one group when not balanced).
+    groups: Vec<Vec<usize>>,
+}
+
+impl LabeledSampler {
+    /// A sampler over `(crop index, class)` pairs.
+    pub fn new(labeled: Vec<(usize, Class)>, balance_classes: bool) -> LabeledSampler {
+        if !balance_classes {
+            let all: Vec<usize> = labeled.into_iter().map(|(i, _)| i).collect();
+            let groups = if all.is_empty() { vec![] } else { vec![all] };
+            return LabeledSampler { groups };
+        }
+        let mut by_class: std::collections::BTreeMap<Class, Vec<usize>> = Default::default();
+        for (i, c) in labeled {
+            by_class.entry(c).or_default().push(i);
+        }
+        LabeledSampler {
+            groups: by_class.into_values().collect(),
+        }
+    }
+
+    /// Whether there is nothing to draw.
+    pub fn is_empty(&self) -> bool {
+        self.groups.is_empty()
+    }
+
+    /// One crop index. Panics if [`is_empty`](Self::is_empty).
+    pub fn draw(&self, rng: &mut ChaCha8Rng) -> usize {
+        // One group draws no class, so unbalanced runs keep their batches.
+        let g = match self.groups.as_slice() {
+            [only] => only,
+            groups => &groups[rng.random_range(0..groups.len())],
+        };
+        g[rng.random_range(0..g.len())]
+    }
 }
 
 /// One point of the validation curve.
@@ -178,6 +237,23 @@ pub struct Trainer {
     pub seconds: f64,
 }
 
+/// `model` with the weights of `path`: a burn model file (a run's
+/// `model.bpk`) or an exported `.onnx` model (plain or mirror-averaged, the
+/// weights are the same). `model` gives the width; a file of another width
+/// is an error.
+pub fn load_weights(model: HeadingNet, path: &Path) -> Result<HeadingNet, TrainError> {
+    if path.extension().is_some_and(|e| e == "onnx") {
+        Ok(crate::import::load_onnx_weights(model, path)?)
+    } else {
+        model
+            .try_load_file(path)
+            .map_err(|e| TrainError::Checkpoint {
+                path: path.to_owned(),
+                message: e.to_string(),
+            })
+    }
+}
+
 impl Trainer {
     /// A new run, or a resumed one if `checkpoint` holds a checkpoint.
     /// `init` optionally starts from other weights (fine-tuning): a burn
@@ -199,13 +275,7 @@ impl Trainer {
         let mut model = HeadingNet::new(config.alpha, &device);
         let mut optim = AdamConfig::new().init();
         if let Some(path) = init {
-            model = if path.extension().is_some_and(|e| e == "onnx") {
-                crate::import::load_onnx_weights(model, path)?
-            } else {
-                model
-                    .try_load_file(path)
-                    .map_err(|e| ck(path, e.to_string()))?
-            };
+            model = load_weights(model, path)?;
         }
         let mut state = None;
         if let Some(dir) = checkpoint {
@@ -302,7 +372,13 @@ impl Trainer {
         mut on_step: impl FnMut(u64, f64, f64),
         mut on_validate: impl FnMut(&CurvePoint),
     ) -> Result<(), TrainError> {
-        let labeled = data.labeled();
+        let labeled = LabeledSampler::new(
+            data.labeled()
+                .into_iter()
+                .map(|i| (i, data.crops[i].class))
+                .collect(),
+            self.config.balance_classes,
+        );
         if labeled.is_empty() {
             return Err(TrainError::Config(
                 "the training data has no labeled crop".into(),
@@ -329,7 +405,7 @@ impl Trainer {
                 self.config.seed ^ it.wrapping_mul(0x9E37_79B9_7F4A_7C15),
             );
             let idx: Vec<usize> = (0..self.config.batch)
-                .map(|_| labeled[rng.random_range(0..labeled.len())])
+                .map(|_| labeled.draw(&mut rng))
                 .collect();
             let mut augs: Vec<Augment> =
                 (0..idx.len()).map(|_| Augment::random(&mut rng)).collect();
@@ -390,5 +466,54 @@ impl Trainer {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Share of `n` draws that land on each class of `labeled`.
+    fn shares(labeled: &[(usize, Class)], balance: bool, n: usize) -> [f64; 3] {
+        let s = LabeledSampler::new(labeled.to_vec(), balance);
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let mut counts = [0usize; 3];
+        for _ in 0..n {
+            let i = s.draw(&mut rng);
+            counts[labeled[i].1 as usize] += 1;
+        }
+        counts.map(|c| c as f64 / n as f64)
+    }
+
+    #[test]
+    fn balanced_draws_give_each_class_an_equal_share_and_plain_draws_follow_the_data() {
+        // Crop i sits at index i: 90 persons, 10 cars.
+        let labeled: Vec<(usize, Class)> =
+            (0..100).map(|i| (i, if i < 90 { 1 } else { 2 })).collect();
+        let plain = shares(&labeled, false, 20_000);
+        assert!((plain[1] - 0.9).abs() < 0.01, "{plain:?}");
+        let balanced = shares(&labeled, true, 20_000);
+        assert!((balanced[1] - 0.5).abs() < 0.01, "{balanced:?}");
+        assert!((balanced[2] - 0.5).abs() < 0.01, "{balanced:?}");
+        assert_eq!(balanced[0], 0.0);
+    }
+
+    #[test]
+    fn every_crop_of_a_class_is_drawn_and_draws_repeat_with_the_seed() {
+        let labeled: Vec<(usize, Class)> = (0..12).map(|i| (i, 1 + (i % 3 == 0) as u8)).collect();
+        let s = LabeledSampler::new(labeled, true);
+        let draw = |seed| {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            (0..400).map(|_| s.draw(&mut rng)).collect::<Vec<_>>()
+        };
+        let a = draw(3);
+        assert_eq!(a, draw(3));
+        assert_ne!(a, draw(4));
+        let mut seen = a.clone();
+        seen.sort_unstable();
+        seen.dedup();
+        assert_eq!(seen, (0..12).collect::<Vec<_>>());
+        assert!(LabeledSampler::new(vec![], true).is_empty());
+        assert!(LabeledSampler::new(vec![], false).is_empty());
     }
 }
