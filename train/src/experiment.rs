@@ -135,7 +135,7 @@ fn one_run(
     }
     let mut d = data.clone();
     d.keep_labels(fraction, base.seed);
-    let mut t = Trainer::new(cfg, dir.as_deref(), None)?;
+    let mut t = Trainer::new(cfg, dir.as_deref())?;
     step(t.iteration);
     t.run(&d, val, dir.as_deref(), |_, _, _| step(1), |_| {})?;
     Ok(Run {

@@ -101,10 +101,57 @@ struct ExperimentArgs {
     /// each of the `--jobs` processes is given.
     #[arg(long, value_delimiter = ',', hide = true)]
     only: Option<Vec<String>>,
+    /// Start every run from these weights (a run folder or an exported
+    /// .onnx), as the paper's drone experiment fine-tunes a pretrained
+    /// network; its results go to a section of their own in the report.
+    #[arg(long)]
+    init: Option<PathBuf>,
+    /// Peak learning rate of every run.
+    #[arg(long, default_value_t = 2e-3)]
+    lr: f64,
     /// Work folder: every run checkpoints into `<work>/labels-<pct>-<method>/`
-    /// and a rerun of the same command resumes where it stopped.
-    #[arg(long, default_value = "runs/label-efficiency")]
-    work: PathBuf,
+    /// and a rerun of the same command resumes where it stopped [default:
+    /// runs/label-efficiency, or runs/label-efficiency-fine-tuning with
+    /// --init].
+    #[arg(long)]
+    work: Option<PathBuf>,
+}
+
+impl ExperimentArgs {
+    /// The variant's name: its work folder, report section and files.
+    fn variant(&self) -> &'static str {
+        if self.init.is_some() {
+            "label-efficiency-fine-tuning"
+        } else {
+            "label-efficiency"
+        }
+    }
+
+    fn work(&self) -> PathBuf {
+        self.work
+            .clone()
+            .unwrap_or_else(|| Path::new("runs").join(self.variant()))
+    }
+
+    /// The command line that reproduces these results.
+    fn command(&self) -> String {
+        let mut c = format!(
+            "hde-train experiment label-efficiency --data {} --val {} --iterations {} --validate-every {} --alpha {} --seed {}",
+            self.data.display(),
+            self.val.display(),
+            self.iterations,
+            self.validate_every,
+            self.alpha,
+            self.seed
+        );
+        if let Some(init) = &self.init {
+            c.push_str(&format!(" --init {}", init.display()));
+        }
+        if self.lr != TrainConfig::default().lr {
+            c.push_str(&format!(" --lr {}", self.lr));
+        }
+        c
+    }
 }
 
 #[derive(Args)]
@@ -269,16 +316,10 @@ fn train(a: TrainArgs) -> Result<()> {
         checkpoint_every: a.checkpoint_every,
         freeze_batch_norm: a.freeze_batch_norm,
         balance_classes: a.balance_classes,
+        init: a.init,
         ..TrainConfig::default()
     };
-    let init = a.init.as_ref().map(|d| {
-        if d.is_dir() {
-            hde_train::train::checkpoint_paths(d).0
-        } else {
-            d.clone()
-        }
-    });
-    let mut t = Trainer::new(cfg, Some(&a.out), init.as_deref())?;
+    let mut t = Trainer::new(cfg, Some(&a.out))?;
     if t.iteration > 0 {
         eprintln!("resuming at iteration {}", t.iteration);
     }
@@ -345,8 +386,18 @@ fn eval(a: EvalArgs) -> Result<()> {
     Ok(())
 }
 
-const BEGIN: &str = "<!-- results:begin (written by `hde-train experiment label-efficiency`) -->";
-const END: &str = "<!-- results:end -->";
+/// `text` with the block between `begin` and `end` replaced by `block`
+/// (markers included in `block`), or with `## heading` and `block` appended
+/// when it has no such block; the rest of the text is kept.
+fn replace_block(text: &str, begin: &str, end: &str, heading: &str, block: &str) -> String {
+    match (text.find(begin), text.find(end)) {
+        (Some(b), Some(e)) if e > b => {
+            format!("{}{block}{}", &text[..b], &text[e + end.len()..])
+        }
+        _ if text.trim().is_empty() => format!("# hde-train report\n\n## {heading}\n\n{block}\n"),
+        _ => format!("{}\n\n## {heading}\n\n{block}\n", text.trim_end()),
+    }
+}
 
 fn experiment(a: ExperimentArgs) -> Result<()> {
     let base = TrainConfig {
@@ -354,8 +405,11 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
         iterations: a.iterations,
         validate_every: a.validate_every,
         seed: a.seed,
+        lr: a.lr,
+        init: a.init.clone(),
         ..TrainConfig::default()
     };
+    let work = a.work();
     let cores = std::thread::available_parallelism()
         .map(|n| n.get())
         .unwrap_or(1);
@@ -367,13 +421,13 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
         eprintln!(
             "{} runs; checkpoints in {} (rerun the command to resume)",
             a.fractions.len() * 2,
-            a.work.display()
+            work.display()
         );
     }
     let data = load(&a.data)?;
     let val = load(&a.val)?;
     let exec = hde_train::experiment::Execution {
-        work: Some(a.work.clone()),
+        work: Some(work.clone()),
         only: a.only.clone(),
         ..Default::default()
     };
@@ -416,35 +470,46 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
     }
     pb.finish_and_clear();
     let dir = a.report.parent().unwrap_or(Path::new("."));
-    let png = dir.join("label-efficiency.png");
+    let variant = a.variant();
+    let png = dir.join(format!("{variant}.png"));
     hde_train::experiment::plot(&runs, &png)?;
     std::fs::write(
-        dir.join("label-efficiency.json"),
+        dir.join(format!("{variant}.json")),
         serde_json::to_string_pretty(&runs)?,
     )?;
+    let (marker, heading, start) = match &a.init {
+        None => (
+            "results",
+            "Label efficiency (the paper's Figure 4, on synthetic data)",
+            "random initialisation".to_owned(),
+        ),
+        Some(init) => (
+            "results-fine-tuning",
+            "Label efficiency when fine-tuning a pretrained network",
+            format!("every run starts from {}", init.display()),
+        ),
+    };
+    let begin =
+        format!("<!-- {marker}:begin (written by `hde-train experiment label-efficiency`) -->");
+    let end = format!("<!-- {marker}:end -->");
     let results = format!(
-        "{BEGIN}\n\nCommand: `hde-train experiment label-efficiency --data {} --val {} --iterations {} --validate-every {} --alpha {} --seed {}`\n\
-         ({} training crops, {} validation crops; {} CPU cores, {} trainings at a time; batch 16 labeled + one 8-frame unlabeled sequence per \
-         iteration for the semi-supervised runs, λ = {}, triplet continuity loss (Eq. 6)).\n\n{}\n![validation loss curves](label-efficiency.png)\n\n{END}",
-        a.data.display(),
-        a.val.display(),
-        a.iterations,
-        a.validate_every,
-        a.alpha,
-        a.seed,
+        "{begin}\n\nCommand: `{}`\n\
+         ({} training crops, {} validation crops; {start}, peak learning rate {}; {} CPU cores, {} trainings at a time; batch 16 labeled + one 8-frame unlabeled sequence per \
+         iteration for the semi-supervised runs, λ = {}, triplet continuity loss (Eq. 6)).\n\n{}\n![validation loss curves]({variant}.png)\n\n{end}",
+        a.command(),
         data.crops.len(),
         val.labeled().len(),
+        a.lr,
         cores,
         jobs,
         base.lambda,
         hde_train::experiment::table(&runs),
     );
     let old = std::fs::read_to_string(&a.report).unwrap_or_default();
-    let text = match (old.find(BEGIN), old.find(END)) {
-        (Some(b), Some(e)) if e > b => format!("{}{results}{}", &old[..b], &old[e + END.len()..]),
-        _ => format!("# hde-train report\n\n## Label efficiency (the paper's Figure 4, on synthetic data)\n\n{results}\n"),
-    };
-    std::fs::write(&a.report, text)?;
+    std::fs::write(
+        &a.report,
+        replace_block(&old, &begin, &end, heading, &results),
+    )?;
     eprintln!("wrote {} and {}", a.report.display(), png.display());
     Ok(())
 }
@@ -475,11 +540,17 @@ fn run_jobs(a: &ExperimentArgs, jobs: usize) -> Result<()> {
             .arg("--val")
             .arg(&a.val)
             .arg("--work")
-            .arg(&a.work)
+            .arg(a.work())
             .args(["--iterations", &a.iterations.to_string()])
             .args(["--validate-every", &a.validate_every.to_string()])
             .args(["--alpha", &a.alpha.to_string()])
             .args(["--seed", &a.seed.to_string()])
+            .args(["--lr", &a.lr.to_string()])
+            .args(
+                a.init
+                    .iter()
+                    .flat_map(|i| [std::ffi::OsStr::new("--init"), i.as_os_str()]),
+            )
             .args(["--fractions", &fractions.join(",")])
             .args(["--jobs", "1", "--only", &mine.join(",")])
             .spawn()
@@ -490,7 +561,7 @@ fn run_jobs(a: &ExperimentArgs, jobs: usize) -> Result<()> {
         "{} runs in {} processes; checkpoints in {} (rerun the command to resume)",
         ids.len(),
         children.len(),
-        a.work.display()
+        a.work().display()
     );
     let pb = bar(ids.len() as u64 * a.iterations, "experiment");
     let mut failed = Vec::new();
@@ -498,7 +569,7 @@ fn run_jobs(a: &ExperimentArgs, jobs: usize) -> Result<()> {
         std::thread::sleep(std::time::Duration::from_secs(1));
         let done: u64 = ids
             .iter()
-            .filter_map(|id| Trainer::checkpoint_state(&a.work.join(id)).ok().flatten())
+            .filter_map(|id| Trainer::checkpoint_state(&a.work().join(id)).ok().flatten())
             .map(|s| s.iteration)
             .sum();
         pb.set_position(done);
@@ -577,5 +648,42 @@ fn main() -> Result<()> {
             eprintln!("exported {}", out.display());
             Ok(())
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::replace_block;
+
+    #[test]
+    fn a_results_block_is_replaced_in_place_or_appended_and_the_text_around_is_kept() {
+        let (b, e) = ("<!-- r:begin -->", "<!-- r:end -->");
+        let report = "# R\n\nintro\n\n<!-- r:begin -->\nold\n<!-- r:end -->\n\noutro\n";
+        let new = replace_block(report, b, e, "H", "<!-- r:begin -->\nnew\n<!-- r:end -->");
+        assert_eq!(
+            new,
+            "# R\n\nintro\n\n<!-- r:begin -->\nnew\n<!-- r:end -->\n\noutro\n"
+        );
+
+        // Another experiment's block goes after the text, under its heading.
+        let (b2, e2) = ("<!-- f:begin -->", "<!-- f:end -->");
+        let both = replace_block(&new, b2, e2, "Fine", "<!-- f:begin -->\nft\n<!-- f:end -->");
+        assert!(both.starts_with(new.trim_end()), "{both}");
+        assert!(both.ends_with("outro\n\n## Fine\n\n<!-- f:begin -->\nft\n<!-- f:end -->\n"));
+        // Rewriting it again leaves the first block alone.
+        let again = replace_block(
+            &both,
+            b2,
+            e2,
+            "Fine",
+            "<!-- f:begin -->\nft2\n<!-- f:end -->",
+        );
+        assert_eq!(again, both.replace("\nft\n", "\nft2\n"));
+
+        // No report yet: a new one.
+        assert_eq!(
+            replace_block("", b, e, "H", "X"),
+            "# hde-train report\n\n## H\n\nX\n"
+        );
     }
 }

@@ -54,6 +54,12 @@ pub struct TrainConfig {
     /// that is a small share of the data is seen as often as the others.
     #[serde(default)]
     pub balance_classes: bool,
+    /// Weights the run starts from (fine-tuning), loaded by
+    /// [`Trainer::new`] with [`load_weights`]: a burn model file or an
+    /// exported `.onnx`; `None` starts from random weights. Recorded in the
+    /// checkpoint, so the run says what it was fine-tuned from.
+    #[serde(default)]
+    pub init: Option<PathBuf>,
 }
 
 impl Default for TrainConfig {
@@ -73,6 +79,7 @@ impl Default for TrainConfig {
             checkpoint_every: 250,
             freeze_batch_norm: false,
             balance_classes: false,
+            init: None,
         }
     }
 }
@@ -237,12 +244,14 @@ pub struct Trainer {
     pub seconds: f64,
 }
 
-/// `model` with the weights of `path`: a burn model file (a run's
-/// `model.bpk`) or an exported `.onnx` model (plain or mirror-averaged, the
-/// weights are the same). `model` gives the width; a file of another width
-/// is an error.
+/// `model` with the weights of `path`: a run folder (its `model.bpk`), a
+/// burn model file, or an exported `.onnx` model (plain or mirror-averaged,
+/// the weights are the same). `model` gives the width; a file of another
+/// width is an error.
 pub fn load_weights(model: HeadingNet, path: &Path) -> Result<HeadingNet, TrainError> {
-    if path.extension().is_some_and(|e| e == "onnx") {
+    if path.is_dir() {
+        load_weights(model, &checkpoint_paths(path).0)
+    } else if path.extension().is_some_and(|e| e == "onnx") {
         Ok(crate::import::load_onnx_weights(model, path)?)
     } else {
         model
@@ -255,14 +264,9 @@ pub fn load_weights(model: HeadingNet, path: &Path) -> Result<HeadingNet, TrainE
 }
 
 impl Trainer {
-    /// A new run, or a resumed one if `checkpoint` holds a checkpoint.
-    /// `init` optionally starts from other weights (fine-tuning): a burn
-    /// model file (`model.bpk` of another run) or an exported `.onnx` model.
-    pub fn new(
-        config: TrainConfig,
-        checkpoint: Option<&Path>,
-        init: Option<&Path>,
-    ) -> Result<Trainer, TrainError> {
+    /// A new run, or a resumed one if `checkpoint` holds a checkpoint. A new
+    /// run starts from `config.init`'s weights if it names a file.
+    pub fn new(config: TrainConfig, checkpoint: Option<&Path>) -> Result<Trainer, TrainError> {
         config.continuity_kind()?;
         let device = Device::default().autodiff();
         let ck = |p: &Path, e: String| TrainError::Checkpoint {
@@ -274,7 +278,7 @@ impl Trainer {
         device.seed(config.seed);
         let mut model = HeadingNet::new(config.alpha, &device);
         let mut optim = AdamConfig::new().init();
-        if let Some(path) = init {
+        if let Some(path) = &config.init {
             model = load_weights(model, path)?;
         }
         let mut state = None;

@@ -91,7 +91,11 @@ fn onnx_weights_load_back_exactly_and_fine_tuning_starts_from_them() {
     assert_eq!(output(&loaded, 5), output(&model, 5));
 
     // A trainer initialised from the .onnx file starts from those weights.
-    let t = Trainer::new(smoke_config(1), None, Some(&path)).unwrap();
+    let from_onnx = TrainConfig {
+        init: Some(path.clone()),
+        ..smoke_config(1)
+    };
+    let t = Trainer::new(from_onnx, None).unwrap();
     assert_eq!(output(&t.model, 4), output(&model, 4));
 
     // Another width does not fit, and says which tensor.
@@ -253,9 +257,10 @@ fn fine_tuning_with_frozen_batch_norm_trains_the_network_it_exports() {
     hde_train::export::export(&frozen, Graph::Plain, &init).unwrap();
     let config = TrainConfig {
         freeze_batch_norm: true,
+        init: Some(init),
         ..smoke_config(3)
     };
-    let mut t = Trainer::new(config, None, Some(&init)).unwrap();
+    let mut t = Trainer::new(config, None).unwrap();
     let before = inference_forward(&t.model);
     t.run(&tiny_data(100), &tiny_data(200), None, |_, _, _| {}, |_| {})
         .unwrap();
@@ -302,7 +307,7 @@ fn smoke_training_is_reproducible_and_resumes_where_it_stopped() {
     let val = tiny_data(200);
     let mut losses_a = Vec::new();
     let dir_a = tmp("a");
-    let mut a = Trainer::new(smoke_config(4), Some(&dir_a), None).unwrap();
+    let mut a = Trainer::new(smoke_config(4), Some(&dir_a)).unwrap();
     a.run(
         &data,
         &val,
@@ -326,7 +331,7 @@ fn smoke_training_is_reproducible_and_resumes_where_it_stopped() {
     // Same seed, interrupted after 2 iterations and resumed: same losses.
     let dir_b = tmp("b");
     let mut losses_b = Vec::new();
-    let mut b = Trainer::new(smoke_config(2), Some(&dir_b), None).unwrap();
+    let mut b = Trainer::new(smoke_config(2), Some(&dir_b)).unwrap();
     b.run(
         &data,
         &val,
@@ -335,7 +340,7 @@ fn smoke_training_is_reproducible_and_resumes_where_it_stopped() {
         |_| {},
     )
     .unwrap();
-    let mut b = Trainer::new(smoke_config(4), Some(&dir_b), None).unwrap();
+    let mut b = Trainer::new(smoke_config(4), Some(&dir_b)).unwrap();
     assert_eq!(b.iteration, 2, "resumed from the checkpoint");
     b.run(
         &data,
