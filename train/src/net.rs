@@ -7,7 +7,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::pool::{AdaptiveAvgPool2d, AdaptiveAvgPool2dConfig};
 use burn::nn::{BatchNorm, BatchNormConfig, Linear, LinearConfig, PaddingConfig2d};
 use burn::tensor::activation::relu;
-use burn::tensor::{Device, Int, Tensor, TensorData};
+use burn::tensor::{s, Device, Tensor};
 
 /// Output channels (at α = 1) and stride of the 10 depthwise-separable
 /// blocks: MobileNetV1's first ten.
@@ -148,12 +148,10 @@ impl HeadingNet {
     /// exactly mirror-equivariant and costs two forward passes; exported with
     /// `hde-train export --mirror-average`.
     pub fn forward_mirror_averaged(&self, x: Tensor<4>) -> Tensor<2> {
-        // A gather of the reversed column indices: burn-onnx 0.22 exports
-        // no `flip`.
-        let [_, _, _, w] = x.dims();
-        let reversed: Vec<i64> = (0..w as i64).rev().collect();
-        let idx = Tensor::<1, Int>::from_data(TensorData::new(reversed, [w]), &x.device());
-        let mirrored = x.clone().select(3, idx);
+        // A slice with step −1 over the columns: burn-onnx 0.22 exports no
+        // `flip`, and ONNX Runtime's Gather on the last axis (the other way
+        // to write it) costs half a forward pass.
+        let mirrored = x.clone().slice(s![.., .., .., ..;-1]);
         let a = self.forward(x);
         let b = self.forward(mirrored);
         let [n, _] = a.dims();
