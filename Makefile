@@ -73,8 +73,14 @@ soak: build
 ## bench: criterion kernels, then transport, inference and end-to-end runs;
 ## regenerates benches/REPORT.md and its plots (about 13 minutes, 2 cores)
 BENCH_OUT   := benches/results
-BENCH_MODELS := $(BENCH_OUT)/models/heading-a050-untrained.onnx $(BENCH_OUT)/models/heading-a100-untrained.onnx
+BENCH_MODELS := $(BENCH_OUT)/models/heading-a025-plain.onnx $(BENCH_OUT)/models/heading-a050-untrained.onnx $(BENCH_OUT)/models/heading-a100-untrained.onnx
 CRITERION   := CRITERION_HOME=$(CURDIR)/$(BENCH_OUT)/criterion
+
+# The bundled model's weights as one plain forward pass (the default graph
+# is mirror-averaged): what mirror averaging costs, in the inference table.
+$(BENCH_OUT)/models/heading-a025-plain.onnx: models/heading-mobilenet-a025.onnx | build
+	@mkdir -p $(@D)
+	target/release/hde-train export --checkpoint $< --out $@
 
 $(BENCH_OUT)/models/heading-a%-untrained.onnx: | build
 	@mkdir -p $(@D)
