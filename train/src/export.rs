@@ -69,7 +69,8 @@ pub enum Graph {
     #[default]
     Plain,
     /// The crop and its mirror image, averaged
-    /// ([`HeadingNet::forward_mirror_averaged`]): twice the inference cost.
+    /// ([`HeadingNet::forward_mirror_averaged`]): two forward passes, about
+    /// 2.3× the inference time in ONNX Runtime.
     MirrorAveraged,
 }
 

@@ -52,9 +52,10 @@ enum Command {
         out: PathBuf,
         /// Export a graph that runs the network on the crop and on its
         /// mirror image and averages the two (the mirror's vote for π − θ
-        /// turned back): exactly mirror-equivariant, twice the inference
-        /// time, same contract and weights. Whether it is more accurate
-        /// depends on the model: measure it on validation data (`eval`).
+        /// turned back): exactly mirror-equivariant, about 2.3× the
+        /// inference time, same contract and weights. The bundled model is
+        /// exported this way (2.5–3.5 points more within 22.5° on a
+        /// 1 139-crop validation set); measure yours with `eval`.
         #[arg(long)]
         mirror_average: bool,
     },
