@@ -70,7 +70,7 @@ pub enum Graph {
     Plain,
     /// The crop and its mirror image, averaged
     /// ([`HeadingNet::forward_mirror_averaged`]): two forward passes, about
-    /// 2.3× the inference time in ONNX Runtime.
+    /// 2.2× the inference time in ONNX Runtime.
     MirrorAveraged,
 }
 

@@ -52,7 +52,7 @@ enum Command {
         out: PathBuf,
         /// Export a graph that runs the network on the crop and on its
         /// mirror image and averages the two (the mirror's vote for π − θ
-        /// turned back): exactly mirror-equivariant, about 2.3× the
+        /// turned back): exactly mirror-equivariant, about 2.2× the
         /// inference time, same contract and weights. The bundled model is
         /// exported this way (2.5–3.5 points more within 22.5° on a
         /// 1 139-crop validation set); measure yours with `eval`.
