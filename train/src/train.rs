@@ -331,15 +331,16 @@ impl Trainer {
 
     /// Saves model, optimizer state and progress into `dir`.
     pub fn checkpoint(&self, dir: &Path) -> Result<(), TrainError> {
-        std::fs::create_dir_all(dir).map_err(|e| TrainError::Checkpoint {
-            path: dir.to_owned(),
-            message: e.to_string(),
-        })?;
-        let (m, o, s) = checkpoint_paths(dir);
         let ck = |p: &Path, e: String| TrainError::Checkpoint {
             path: p.to_owned(),
             message: e,
         };
+        // Written into a staging folder beside the checkpoint and renamed
+        // into place (the state last), so a run killed while checkpointing
+        // leaves the previous files whole, never a torn model.
+        let staging = dir.join(".checkpoint-staging");
+        std::fs::create_dir_all(&staging).map_err(|e| ck(&staging, e.to_string()))?;
+        let (m, o, s) = checkpoint_paths(&staging);
         self.model
             .clone()
             .save_file(&m)
@@ -352,7 +353,12 @@ impl Trainer {
             seconds: self.seconds,
         };
         let text = serde_json::to_string_pretty(&state).map_err(|e| ck(&s, e.to_string()))?;
-        std::fs::write(&s, text).map_err(|e| ck(&s, e.to_string()))
+        std::fs::write(&s, text).map_err(|e| ck(&s, e.to_string()))?;
+        let (dm, dop, ds) = checkpoint_paths(dir);
+        for (from, to) in [(m, dm), (o, dop), (s, ds)] {
+            std::fs::rename(&from, &to).map_err(|e| ck(&to, e.to_string()))?;
+        }
+        std::fs::remove_dir(&staging).map_err(|e| ck(&staging, e.to_string()))
     }
 
     fn lr(&self, it: u64) -> f64 {

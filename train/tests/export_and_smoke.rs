@@ -340,6 +340,13 @@ fn smoke_training_is_reproducible_and_resumes_where_it_stopped() {
         |_| {},
     )
     .unwrap();
+    // The checkpoint is renamed into place: nothing staged is left over.
+    let mut files: Vec<String> = std::fs::read_dir(&dir_b)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    files.sort();
+    assert_eq!(files, ["model.bpk", "optimizer.bpk", "state.json"]);
     let mut b = Trainer::new(smoke_config(4), Some(&dir_b)).unwrap();
     assert_eq!(b.iteration, 2, "resumed from the checkpoint");
     b.run(
