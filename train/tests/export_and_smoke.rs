@@ -468,6 +468,16 @@ fn label_efficiency_runs_resume_from_the_work_folder_and_refuse_other_settings()
         err.contains("labels-100-supervised") && err.contains("iterations 3 (now 4)"),
         "{err}"
     );
+    // So is one that would start from other weights (the fine-tuning
+    // variant's `--init`), which the checkpoint records.
+    let from_other = TrainConfig {
+        init: Some(work.join("other.onnx")),
+        ..base.clone()
+    };
+    let err = label_efficiency(&data, &val, &from_other, &[1.0], &all_runs, |_| {}, |_| {})
+        .expect_err("other initial weights")
+        .to_string();
+    assert!(err.contains("init null (now "), "{err}");
     // A job given a run the experiment does not have is refused, not idle.
     let typo = Execution {
         only: Some(vec!["labels-100-semi".into(), "labels-50-sup".into()]),
