@@ -335,11 +335,17 @@ fn train(a: TrainArgs) -> Result<()> {
             pb.set_message(format!("mse {mse:.4} cont {cont:.4}"));
         },
         |p| {
+            let train = if p.iteration == 0 {
+                "start (the --init weights)".to_owned()
+            } else {
+                format!(
+                    "train |y-f(x)|^2 {:.4}  cont {:.4}",
+                    p.train_mse, p.train_continuity
+                )
+            };
             let line = format!(
-                "iter {:6}  train |y-f(x)|^2 {:.4}  cont {:.4}  val mse {:.4}  AngleDiff {:.1} deg  acc22.5 {:.3}  acc45 {:.3}  ({:.0} s)",
+                "iter {:6}  {train}  val mse {:.4}  AngleDiff {:.1} deg  acc22.5 {:.3}  acc45 {:.3}  ({:.0} s)",
                 p.iteration,
-                p.train_mse,
-                p.train_continuity,
                 p.val.all.mse,
                 p.val.all.angle_diff_deg,
                 p.val.all.acc_22_5,

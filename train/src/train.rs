@@ -175,7 +175,8 @@ impl LabeledSampler {
 /// One point of the validation curve.
 #[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct CurvePoint {
-    /// Iteration.
+    /// Iteration: 0 is the starting point of a run from `init` weights,
+    /// validated before any training (its training losses are 0).
     pub iteration: u64,
     /// Training loss (labeled part) averaged since the previous point: the
     /// paper's per-sample ‖y − f(x)‖², twice the validation MSE's scale
@@ -406,6 +407,21 @@ impl Trainer {
             )));
         }
         let kind = self.config.continuity_kind()?;
+        if self.iteration == 0
+            && self.curve.is_empty()
+            && self.config.init.is_some()
+            && self.config.validate_every > 0
+        {
+            // A fine-tuning curve starts where its initial weights stand.
+            let p = CurvePoint {
+                iteration: 0,
+                train_mse: 0.0,
+                train_continuity: 0.0,
+                val: crate::eval::evaluate_burn(&self.model.valid(), val, &Device::default()),
+            };
+            on_validate(&p);
+            self.curve.push(p);
+        }
         let (mut acc_mse, mut acc_cont, mut acc_n) = (0.0, 0.0, 0u64);
         let started = Instant::now();
         let seconds0 = self.seconds;

@@ -258,13 +258,21 @@ fn fine_tuning_with_frozen_batch_norm_trains_the_network_it_exports() {
     let config = TrainConfig {
         freeze_batch_norm: true,
         init: Some(init),
+        validate_every: 3,
         ..smoke_config(3)
     };
     let mut t = Trainer::new(config, None).unwrap();
     let before = inference_forward(&t.model);
-    t.run(&tiny_data(100), &tiny_data(200), None, |_, _, _| {}, |_| {})
+    let val = tiny_data(200);
+    let start = hde_train::eval::evaluate_burn(&t.model.valid(), &val, &Device::default());
+    t.run(&tiny_data(100), &val, None, |_, _, _| {}, |_| {})
         .unwrap();
     let after = inference_forward(&t.model);
+    // A run from initial weights is validated before it trains, then as set.
+    let points: Vec<u64> = t.curve.iter().map(|p| p.iteration).collect();
+    assert_eq!(points, [0, 3]);
+    assert_eq!(t.curve[0].val.all.mse, start.all.mse, "the starting point");
+    assert_ne!(t.curve[1].val.all.mse, start.all.mse);
     assert!(max_diff(&before, &after) > 1e-4, "the weights trained");
     assert!(
         max_diff(&training_forward(&t.model), &after) < 1e-5,
