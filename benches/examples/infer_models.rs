@@ -15,6 +15,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::Parser;
+use hde_benches::measure::Distribution;
 
 /// Times heading models through ONNX Runtime, against the first one.
 #[derive(Parser)]
@@ -34,11 +35,6 @@ struct Cli {
     /// libonnxruntime.so (default: the daemon's search order).
     #[arg(long)]
     ort_lib: Option<PathBuf>,
-}
-
-fn median(mut v: Vec<f64>) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
 }
 
 fn main() -> Result<()> {
@@ -62,13 +58,14 @@ fn main() -> Result<()> {
     );
     println!("| model | median µs | CPU µs/run | × first |");
     println!("|---|---|---|---|");
-    let base = median(p50[0].clone());
+    let median = |v: &[f64]| Distribution::of(v).p50;
+    let base = median(&p50[0]);
     for (k, m) in cli.models.iter().enumerate() {
-        let t = median(p50[k].clone());
+        let t = median(&p50[k]);
         println!(
             "| {} | {t:.0} | {:.0} | {:.2} |",
             m.display(),
-            median(cpu[k].clone()),
+            median(&cpu[k]),
             t / base
         );
     }

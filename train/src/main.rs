@@ -118,40 +118,74 @@ struct ExperimentArgs {
     work: Option<PathBuf>,
 }
 
+/// What distinguishes the two variants of the experiment.
+struct Variant {
+    /// Work folder under `runs/`, and the plot's and JSON's file stem.
+    name: &'static str,
+    /// Report markers `<!-- {marker}:begin … -->` / `<!-- {marker}:end -->`.
+    marker: &'static str,
+    /// Report section heading.
+    heading: &'static str,
+}
+
 impl ExperimentArgs {
-    /// The variant's name: its work folder, report section and files.
-    fn variant(&self) -> &'static str {
-        if self.init.is_some() {
-            "label-efficiency-fine-tuning"
-        } else {
-            "label-efficiency"
+    fn variant(&self) -> Variant {
+        match self.init {
+            None => Variant {
+                name: "label-efficiency",
+                marker: "results",
+                heading: "Label efficiency (the paper's Figure 4, on synthetic data)",
+            },
+            Some(_) => Variant {
+                name: "label-efficiency-fine-tuning",
+                marker: "results-fine-tuning",
+                heading: "Label efficiency when fine-tuning a pretrained network",
+            },
         }
     }
 
     fn work(&self) -> PathBuf {
         self.work
             .clone()
-            .unwrap_or_else(|| Path::new("runs").join(self.variant()))
+            .unwrap_or_else(|| Path::new("runs").join(self.variant().name))
+    }
+
+    /// The flags that define the runs: what each job is given, and the
+    /// report's command line.
+    fn run_flags(&self) -> Vec<std::ffi::OsString> {
+        let fractions: Vec<String> = self.fractions.iter().map(f64::to_string).collect();
+        let mut v: Vec<std::ffi::OsString> = vec![
+            "--data".into(),
+            self.data.clone().into(),
+            "--val".into(),
+            self.val.clone().into(),
+            "--iterations".into(),
+            self.iterations.to_string().into(),
+            "--validate-every".into(),
+            self.validate_every.to_string().into(),
+            "--alpha".into(),
+            self.alpha.to_string().into(),
+            "--seed".into(),
+            self.seed.to_string().into(),
+            "--lr".into(),
+            self.lr.to_string().into(),
+            "--fractions".into(),
+            fractions.join(",").into(),
+        ];
+        if let Some(init) = &self.init {
+            v.extend(["--init".into(), init.clone().into()]);
+        }
+        v
     }
 
     /// The command line that reproduces these results.
     fn command(&self) -> String {
-        let mut c = format!(
-            "hde-train experiment label-efficiency --data {} --val {} --iterations {} --validate-every {} --alpha {} --seed {}",
-            self.data.display(),
-            self.val.display(),
-            self.iterations,
-            self.validate_every,
-            self.alpha,
-            self.seed
-        );
-        if let Some(init) = &self.init {
-            c.push_str(&format!(" --init {}", init.display()));
-        }
-        if self.lr != TrainConfig::default().lr {
-            c.push_str(&format!(" --lr {}", self.lr));
-        }
-        c
+        let flags: Vec<String> = self
+            .run_flags()
+            .iter()
+            .map(|f| f.to_string_lossy().into_owned())
+            .collect();
+        format!("hde-train experiment label-efficiency {}", flags.join(" "))
     }
 }
 
@@ -423,7 +457,7 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
     let jobs = a.jobs.unwrap_or(cores).max(1);
     if a.only.is_none() && jobs > 1 {
         // The jobs train; this process then reads every run back.
-        run_jobs(&a, jobs)?;
+        run_jobs(&a, &work, jobs)?;
     } else if a.only.is_none() {
         eprintln!(
             "{} runs; checkpoints in {} (rerun the command to resume)",
@@ -478,23 +512,17 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
     pb.finish_and_clear();
     let dir = a.report.parent().unwrap_or(Path::new("."));
     let variant = a.variant();
-    let png = dir.join(format!("{variant}.png"));
+    let name = variant.name;
+    let png = dir.join(format!("{name}.png"));
     hde_train::experiment::plot(&runs, &png)?;
     std::fs::write(
-        dir.join(format!("{variant}.json")),
+        dir.join(format!("{name}.json")),
         serde_json::to_string_pretty(&runs)?,
     )?;
-    let (marker, heading, start) = match &a.init {
-        None => (
-            "results",
-            "Label efficiency (the paper's Figure 4, on synthetic data)",
-            "random initialisation".to_owned(),
-        ),
-        Some(init) => (
-            "results-fine-tuning",
-            "Label efficiency when fine-tuning a pretrained network",
-            format!("every run starts from {}", init.display()),
-        ),
+    let marker = variant.marker;
+    let start = match &a.init {
+        None => "random initialisation".to_owned(),
+        Some(init) => format!("every run starts from {}", init.display()),
     };
     let begin =
         format!("<!-- {marker}:begin (written by `hde-train experiment label-efficiency`) -->");
@@ -502,7 +530,7 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
     let results = format!(
         "{begin}\n\nCommand: `{}`\n\
          ({} training crops, {} validation crops; {start}, peak learning rate {}; {} CPU cores, {} trainings at a time; batch 16 labeled + one 8-frame unlabeled sequence per \
-         iteration for the semi-supervised runs, λ = {}, triplet continuity loss (Eq. 6)).\n\n{}\n![validation loss curves]({variant}.png)\n\n{end}",
+         iteration for the semi-supervised runs, λ = {}, triplet continuity loss (Eq. 6)).\n\n{}\n![validation loss curves]({name}.png)\n\n{end}",
         a.command(),
         data.crops.len(),
         val.labeled().len(),
@@ -515,7 +543,7 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
     let old = std::fs::read_to_string(&a.report).unwrap_or_default();
     std::fs::write(
         &a.report,
-        replace_block(&old, &begin, &end, heading, &results),
+        replace_block(&old, &begin, &end, variant.heading, &results),
     )?;
     eprintln!("wrote {} and {}", a.report.display(), png.display());
     Ok(())
@@ -524,7 +552,7 @@ fn experiment(a: ExperimentArgs) -> Result<()> {
 /// Splits the experiment's runs among `jobs` child processes of this
 /// command (`--only`), all checkpointing into the work folder, and shows
 /// their progress from the checkpoints until every one has finished.
-fn run_jobs(a: &ExperimentArgs, jobs: usize) -> Result<()> {
+fn run_jobs(a: &ExperimentArgs, work: &Path, jobs: usize) -> Result<()> {
     use hde_train::experiment::{plan, run_id};
     let mut runs = plan(&a.fractions);
     // The longer semi-supervised runs first, dealt round-robin: the jobs
@@ -532,7 +560,6 @@ fn run_jobs(a: &ExperimentArgs, jobs: usize) -> Result<()> {
     runs.sort_by_key(|r| !r.1);
     let ids: Vec<String> = runs.iter().map(|&(f, s)| run_id(f, s)).collect();
     let exe = std::env::current_exe().context("cannot find the hde-train executable")?;
-    let fractions: Vec<String> = a.fractions.iter().map(f64::to_string).collect();
     let mut children = Vec::new();
     for j in 0..jobs.min(ids.len()) {
         let mine: Vec<&str> = ids
@@ -542,23 +569,10 @@ fn run_jobs(a: &ExperimentArgs, jobs: usize) -> Result<()> {
             .map(String::as_str)
             .collect();
         let child = std::process::Command::new(&exe)
-            .args(["experiment", "label-efficiency", "--data"])
-            .arg(&a.data)
-            .arg("--val")
-            .arg(&a.val)
+            .args(["experiment", "label-efficiency"])
+            .args(a.run_flags())
             .arg("--work")
-            .arg(a.work())
-            .args(["--iterations", &a.iterations.to_string()])
-            .args(["--validate-every", &a.validate_every.to_string()])
-            .args(["--alpha", &a.alpha.to_string()])
-            .args(["--seed", &a.seed.to_string()])
-            .args(["--lr", &a.lr.to_string()])
-            .args(
-                a.init
-                    .iter()
-                    .flat_map(|i| [std::ffi::OsStr::new("--init"), i.as_os_str()]),
-            )
-            .args(["--fractions", &fractions.join(",")])
+            .arg(work)
             .args(["--jobs", "1", "--only", &mine.join(",")])
             .spawn()
             .with_context(|| format!("cannot start job {j} ({})", mine.join(", ")))?;
@@ -568,7 +582,7 @@ fn run_jobs(a: &ExperimentArgs, jobs: usize) -> Result<()> {
         "{} runs in {} processes; checkpoints in {} (rerun the command to resume)",
         ids.len(),
         children.len(),
-        a.work().display()
+        work.display()
     );
     let pb = bar(ids.len() as u64 * a.iterations, "experiment");
     let mut failed = Vec::new();
@@ -576,7 +590,7 @@ fn run_jobs(a: &ExperimentArgs, jobs: usize) -> Result<()> {
         std::thread::sleep(std::time::Duration::from_secs(1));
         let done: u64 = ids
             .iter()
-            .filter_map(|id| Trainer::checkpoint_state(&a.work().join(id)).ok().flatten())
+            .filter_map(|id| Trainer::checkpoint_state(&work.join(id)).ok().flatten())
             .map(|s| s.iteration)
             .sum();
         pb.set_position(done);
@@ -638,18 +652,15 @@ fn main() -> Result<()> {
                 let model = hde_train::net::HeadingNet::new(alpha, &device);
                 hde_train::train::load_weights(model, &checkpoint)?
             } else {
-                let (m, _, s) = hde_train::train::checkpoint_paths(&checkpoint);
-                if !s.is_file() {
+                let Some(state) = Trainer::checkpoint_state(&checkpoint)? else {
                     bail!(
                         "{} holds no checkpoint (state.json missing): give a run folder \
                          of `train --out` or an exported .onnx model",
                         checkpoint.display()
                     );
-                }
-                let state: hde_train::train::CheckpointState =
-                    serde_json::from_str(&std::fs::read_to_string(&s)?)?;
+                };
                 let model = hde_train::net::HeadingNet::new(state.config.alpha, &device);
-                hde_train::train::load_weights(model, &m)?
+                hde_train::train::load_weights(model, &checkpoint)?
             };
             hde_train::export::export(&model, graph(mirror_average), &out)?;
             eprintln!("exported {}", out.display());
@@ -660,7 +671,45 @@ fn main() -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::replace_block;
+    use super::*;
+
+    fn experiment_args(argv: &[&str]) -> ExperimentArgs {
+        let argv = ["hde-train", "experiment", "label-efficiency"]
+            .iter()
+            .chain(argv);
+        match Cli::try_parse_from(argv).expect("valid flags").command {
+            Command::Experiment {
+                which: ExperimentCommand::LabelEfficiency(a),
+            } => a,
+            _ => unreachable!("parsed as an experiment"),
+        }
+    }
+
+    #[test]
+    fn the_reported_command_line_defines_the_same_runs() {
+        for argv in [
+            &[][..],
+            &[
+                "--init",
+                "runs/p.onnx",
+                "--lr",
+                "1e-3",
+                "--fractions",
+                "1,0.1",
+            ][..],
+        ] {
+            let a = experiment_args(argv);
+            let command = a.command();
+            let words: Vec<&str> = command.split(' ').collect();
+            assert_eq!(words[..3], ["hde-train", "experiment", "label-efficiency"]);
+            let again = experiment_args(&words[3..]);
+            assert_eq!(again.run_flags(), a.run_flags(), "{command}");
+            assert_eq!(again.work(), a.work());
+        }
+        let fine = experiment_args(&["--init", "m.onnx"]);
+        assert_eq!(fine.work(), Path::new("runs/label-efficiency-fine-tuning"));
+        assert!(fine.command().ends_with("--init m.onnx"));
+    }
 
     #[test]
     fn a_results_block_is_replaced_in_place_or_appended_and_the_text_around_is_kept() {

@@ -150,7 +150,7 @@ impl HeadingNet {
     pub fn forward_mirror_averaged(&self, x: Tensor<4>) -> Tensor<2> {
         // A slice with step −1 over the columns: burn-onnx 0.22 exports no
         // `flip`, and ONNX Runtime's Gather on the last axis (the other way
-        // to write it) costs half a forward pass.
+        // to write it) costs about 0.4 of a forward pass.
         let mirrored = x.clone().slice(s![.., .., .., ..;-1]);
         let a = self.forward(x);
         let b = self.forward(mirrored);
