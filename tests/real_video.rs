@@ -355,41 +355,57 @@ fn a_camera_faster_than_the_detector_still_gets_boxes_on_every_frame() {
         .stderr(Stdio::inherit())
         .spawn()
         .unwrap();
-    let (mut seqs, mut with_tracks, mut with_actor, mut coasted) = (Vec::new(), 0u64, 0u64, 0u64);
-    let drain =
-        |seqs: &mut Vec<u64>, with_tracks: &mut u64, with_actor: &mut u64, coasted: &mut u64| {
-            while let Some(d) = dets.receive().unwrap() {
-                seqs.push(d.meta.seq);
-                *with_tracks += u64::from(d.count > 0);
-                *with_actor += u64::from(matches!(d.chosen(), Ok(Some(_))));
+    let (mut seqs, mut with_tracks, mut with_actor) = (Vec::new(), 0u64, 0u64);
+    // The detect stage's own counts: frames it coasted (predicted rather
+    // than detected) and frames lost before it saw them (gaps in `seq`).
+    let (mut coasted, mut lost_before_detect) = (0u64, 0u64);
+    let mut drain = || {
+        while let Some(d) = dets.receive().unwrap() {
+            seqs.push(d.meta.seq);
+            with_tracks += u64::from(d.count > 0);
+            with_actor += u64::from(matches!(d.chosen(), Ok(Some(_))));
+        }
+        while let Some(s) = stats.receive().unwrap() {
+            if s.stage == Stage::Detect as u32 {
+                coasted = coasted.max(s.skipped);
+                lost_before_detect = lost_before_detect.max(s.dropped);
             }
-            while let Some(s) = stats.receive().unwrap() {
-                if s.stage == Stage::Detect as u32 {
-                    *coasted = (*coasted).max(s.skipped);
-                }
-            }
-        };
+        }
+    };
     let t0 = Instant::now();
     while child.try_wait().unwrap().is_none() && t0.elapsed() < Duration::from_secs(120) {
-        drain(&mut seqs, &mut with_tracks, &mut with_actor, &mut coasted);
+        drain();
         std::thread::sleep(Duration::from_millis(5));
     }
-    drain(&mut seqs, &mut with_tracks, &mut with_actor, &mut coasted);
+    drain();
     let status = wait_with_timeout(&mut child, Duration::from_secs(30));
     assert!(status.success());
     let s = hde_integration_tests::last_json_line(&mut child);
     assert_eq!(s["frames"], 240, "{s}");
     eprintln!(
-        "60 fps: boxes for {} of 240 frames, {with_tracks} with tracks, {coasted} coasted; {s}",
+        "60 fps: boxes for {} of 240 frames, {with_tracks} with tracks, {coasted} coasted, \
+         {lost_before_detect} lost before detect; {s}",
         seqs.len()
     );
-    // Boxes for (nearly) every frame, in order, people in nearly all; some
-    // of them predicted by the tracker rather than detected.
+    // Boxes for every frame the detector received, in order, people in
+    // nearly all; some of them predicted by the tracker rather than
+    // detected. How many frames reach it depends on spare CPU (its `frames`
+    // queue holds 4: a detector starved for 4 frame times loses the oldest,
+    // seen once with both cores taken by a training), so those are counted
+    // by the stage, not assumed away: every frame is either boxed or a
+    // counted loss, and at most one in six is lost (a detector that fell
+    // behind for good would lose about that many; `coasted` below tells it
+    // from one that drains its queue).
     assert!(seqs.windows(2).all(|w| w[0] < w[1]), "out of order");
+    let boxed = seqs.len() as u64;
+    assert_eq!(
+        boxed + lost_before_detect,
+        240,
+        "boxes for {boxed} of 240 frames, {lost_before_detect} lost before detect: {s}"
+    );
     assert!(
-        seqs.len() >= 228,
-        "boxes for {} of 240 frames: {s}",
-        seqs.len()
+        boxed >= 200,
+        "boxes for {boxed} of 240 frames, {lost_before_detect} lost before detect: {s}"
     );
     assert!(
         with_tracks as usize >= seqs.len() - 5,
