@@ -123,6 +123,18 @@ struct Loader<'a> {
     path: Vec<String>,
     loaded: usize,
     error: Option<ImportError>,
+    /// Widen narrower initializers to the network's shapes (see
+    /// [`crate::widen`]) instead of refusing them.
+    widen: Option<Widening>,
+}
+
+/// How [`load_onnx_weights_widened`] breaks the copies' symmetry.
+#[derive(Debug, Clone)]
+pub struct Widening {
+    /// Noise amplitude relative to each tensor's standard deviation.
+    pub noise: f32,
+    /// Seeds the noise.
+    pub rng: rand_chacha::ChaCha8Rng,
 }
 
 impl Loader<'_> {
@@ -140,13 +152,18 @@ impl Loader<'_> {
             found,
             expected: format!("f32 {expected:?}"),
         };
-        if dims != expected {
+        if dims != expected && self.widen.is_none() {
             return Err(mismatch(format!("has shape {dims:?}")));
         }
-        let v =
+        let mut v =
             values(init).ok_or_else(|| mismatch(format!("has element type {}", init.data_type)))?;
-        if v.len() != expected.iter().product::<usize>() {
+        if v.len() != dims.iter().product::<usize>() {
             return Err(mismatch(format!("holds {} values", v.len())));
+        }
+        if let (true, Some(w)) = (dims != expected, self.widen.as_mut()) {
+            let split = crate::widen::Split::of_rank(expected.len());
+            v = crate::widen::widen_values(&v, &dims, &expected, split, w.noise, &mut w.rng)
+                .map_err(|e| mismatch(format!("has shape {dims:?} ({e})")))?;
         }
         self.loaded += 1;
         let grad = t.is_require_grad();
@@ -183,12 +200,34 @@ impl ModuleMapper for Loader<'_> {
 /// `model` with every float parameter and batch-norm statistic replaced by
 /// the initializer of the same module path in the ONNX file at `path`.
 pub fn load_onnx_weights(model: HeadingNet, path: &Path) -> Result<HeadingNet, ImportError> {
+    load(model, path, None)
+}
+
+/// [`load_onnx_weights`] from a *narrower* network of the same layout: each
+/// initializer is widened to `model`'s shape by [`crate::widen`], so the
+/// result computes exactly what the narrow network did (to rounding) and
+/// its channel copies part once it trains. An initializer of the same shape
+/// is loaded as it is.
+pub fn load_onnx_weights_widened(
+    model: HeadingNet,
+    path: &Path,
+    widening: Widening,
+) -> Result<HeadingNet, ImportError> {
+    load(model, path, Some(widening))
+}
+
+fn load(
+    model: HeadingNet,
+    path: &Path,
+    widen: Option<Widening>,
+) -> Result<HeadingNet, ImportError> {
     let mut loader = Loader {
         file: path,
         inits: initializers(path)?,
         path: Vec::new(),
         loaded: 0,
         error: None,
+        widen,
     };
     let model = model.map(&mut loader);
     match loader.error {

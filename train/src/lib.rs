@@ -11,6 +11,8 @@
 //!   through ONNX Runtime on the exported model;
 //! * [`export`]: ONNX honouring the daemon's model contract, and [`import`]
 //!   its weights back for fine-tuning a shipped model;
+//! * [`widen`]: a trained network's weights copied into a wider one
+//!   (Net2WiderNet), the same function to start a wider training from;
 //! * [`experiment`]: the label-efficiency experiment of the paper's Figure 4;
 //! * [`cli`]: flags shared by `hde-train` and the example programs.
 //!
@@ -26,3 +28,4 @@ pub mod import;
 pub mod loss;
 pub mod net;
 pub mod train;
+pub mod widen;

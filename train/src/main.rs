@@ -33,6 +33,10 @@ enum Command {
         #[command(subcommand)]
         which: ExperimentCommand,
     },
+    /// Copy a trained model into a wider network that computes the same
+    /// function (Net2WiderNet), to fine-tune a wider model from it instead
+    /// of training one from scratch.
+    Widen(WidenArgs),
     /// Export a checkpoint to ONNX.
     Export {
         /// Checkpoint folder (from `train --out`), or an exported .onnx
@@ -59,6 +63,30 @@ enum Command {
         #[arg(long)]
         mirror_average: bool,
     },
+}
+
+#[derive(Args)]
+struct WidenArgs {
+    /// The trained narrow model, an exported .onnx (e.g. the bundled
+    /// default, α = 0.25).
+    #[arg(long)]
+    model: PathBuf,
+    /// Width multiplier of the wide network; each of its layers must be a
+    /// whole multiple of the narrow one's (0.25 → 0.5 or 1.0, 0.5 → 1.0).
+    #[arg(long, default_value_t = 0.5)]
+    alpha: f64,
+    /// Output `.onnx` (plain graph): give it to `train --init` with the same
+    /// --alpha.
+    #[arg(long)]
+    out: PathBuf,
+    /// Zero-sum noise on the copies of each weight, relative to the
+    /// tensor's standard deviation: it leaves the output unchanged and lets
+    /// the copies part in training.
+    #[arg(long, default_value_t = 0.1)]
+    noise: f32,
+    /// Seeds the noise.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
 }
 
 #[derive(Subcommand)]
@@ -300,6 +328,31 @@ fn gen(a: GenArgs) -> Result<()> {
         data.crops.len(),
         spec.sequences,
         a.out.display()
+    );
+    Ok(())
+}
+
+fn widen(a: WidenArgs) -> Result<()> {
+    use rand::SeedableRng;
+    if !(a.noise.is_finite() && a.noise >= 0.0) {
+        bail!("--noise {} must be a finite number ≥ 0", a.noise);
+    }
+    let device = burn::tensor::Device::default();
+    let wide = hde_train::net::HeadingNet::new(a.alpha, &device);
+    let widening = hde_train::import::Widening {
+        noise: a.noise,
+        rng: rand_chacha::ChaCha8Rng::seed_from_u64(a.seed),
+    };
+    let model = hde_train::import::load_onnx_weights_widened(wide, &a.model, widening)
+        .with_context(|| format!("widening {} to alpha {}", a.model.display(), a.alpha))?;
+    hde_train::export::export(&model, Graph::Plain, &a.out)?;
+    eprintln!(
+        "widened {} to alpha {}: {} (fine-tune it with `train --init {} --alpha {}`)",
+        a.model.display(),
+        a.alpha,
+        a.out.display(),
+        a.out.display(),
+        a.alpha
     );
     Ok(())
 }
@@ -623,6 +676,7 @@ fn main() -> Result<()> {
         Command::GenSynthetic(a) => gen(a),
         Command::Train(a) => train(a),
         Command::Eval(a) => eval(a),
+        Command::Widen(a) => widen(a),
         Command::Export {
             checkpoint: None,
             alpha,

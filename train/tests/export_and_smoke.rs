@@ -121,6 +121,95 @@ fn onnx_weights_load_back_exactly_and_fine_tuning_starts_from_them() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// A float parameter of `model` by module path, as values.
+fn parameter(model: &HeadingNet, name: &str) -> Vec<f32> {
+    struct Find<'a> {
+        want: &'a str,
+        path: Vec<String>,
+        found: Option<Vec<f32>>,
+    }
+    impl burn::module::ModuleVisitor for Find<'_> {
+        fn enter_module(&mut self, name: &str, _container_type: &str) {
+            self.path.push(name.to_owned());
+        }
+        fn exit_module(&mut self, _name: &str, _container_type: &str) {
+            self.path.pop();
+        }
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<Tensor<D>>) {
+            if self.path.join(".") == self.want {
+                self.found = Some(param.val().into_data().try_to_vec().unwrap());
+            }
+        }
+    }
+    let mut find = Find {
+        want: name,
+        path: Vec::new(),
+        found: None,
+    };
+    model.visit(&mut find);
+    find.found.unwrap_or_else(|| panic!("no parameter {name}"))
+}
+
+#[test]
+fn a_widened_model_computes_the_narrow_function_and_its_copies_part_in_training() {
+    use rand::SeedableRng;
+    let _burn = burn_lock();
+    let narrow = model_with_statistics(31);
+    let dir = tmp("widen");
+    let path = dir.join("narrow.onnx");
+    hde_train::export::export(&narrow, Graph::Plain, &path).expect("export");
+    let widening = || hde_train::import::Widening {
+        noise: 0.1,
+        rng: rand_chacha::ChaCha8Rng::seed_from_u64(3),
+    };
+    let fresh = HeadingNet::new(0.5, &Device::default().autodiff());
+    let wide = hde_train::import::load_onnx_weights_widened(fresh, &path, widening()).unwrap();
+    for seed in [4, 5] {
+        let (n, w) = (output(&narrow, seed), output(&wide, seed));
+        assert!(max_diff(&n, &w) < 1e-4, "narrow {n:?}, widened {w:?}");
+    }
+    // α = 0.25 → 0.5 doubles every channel: a depthwise kernel's copies
+    // (channels c and c + 64 of block 9) start equal…
+    let name = "blocks.9.depthwise.conv.weight";
+    let k = parameter(&wide, name);
+    let half = k.len() / 2;
+    assert_eq!(k[..half], k[half..]);
+    // …and part after two training iterations from the widened export,
+    // because the zero-sum noise downstream gives them unequal gradients.
+    let wide_path = dir.join("wide.onnx");
+    hde_train::export::export(&wide, Graph::Plain, &wide_path).expect("export");
+    let config = TrainConfig {
+        init: Some(wide_path),
+        alpha: 0.5,
+        ..smoke_config(2)
+    };
+    let mut t = Trainer::new(config, None).unwrap();
+    assert!(max_diff(&output(&t.model, 4), &output(&narrow, 4)) < 1e-4);
+    t.run(&tiny_data(100), &tiny_data(200), None, |_, _, _| {}, |_| {})
+        .unwrap();
+    let k = parameter(&t.model, name);
+    let parted = max_diff(&k[..half], &k[half..]);
+    assert!(parted > 1e-6, "copies still equal ({parted})");
+
+    // A model that is not a whole fraction of the width is refused, naming
+    // the tensor; so is a narrower target.
+    let fresh = HeadingNet::new(0.4, &Device::default().autodiff());
+    let err = hde_train::import::load_onnx_weights_widened(fresh, &path, widening()).unwrap_err();
+    assert!(
+        matches!(err, hde_train::import::ImportError::Mismatch { ref name, .. } if name == "stem.conv.weight"),
+        "{err}"
+    );
+    let wide_file = dir.join("wide.onnx");
+    let fresh = HeadingNet::new(0.25, &Device::default().autodiff());
+    let err =
+        hde_train::import::load_onnx_weights_widened(fresh, &wide_file, widening()).unwrap_err();
+    assert!(
+        matches!(err, hde_train::import::ImportError::Mismatch { .. }),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 #[test]
 fn exported_model_matches_burn_within_1e_4() {
     let _burn = burn_lock();
