@@ -152,15 +152,15 @@ impl Loader<'_> {
             found,
             expected: format!("f32 {expected:?}"),
         };
-        if dims != expected && self.widen.is_none() {
-            return Err(mismatch(format!("has shape {dims:?}")));
-        }
         let mut v =
             values(init).ok_or_else(|| mismatch(format!("has element type {}", init.data_type)))?;
         if v.len() != dims.iter().product::<usize>() {
             return Err(mismatch(format!("holds {} values", v.len())));
         }
-        if let (true, Some(w)) = (dims != expected, self.widen.as_mut()) {
+        if dims != expected {
+            let Some(w) = self.widen.as_mut() else {
+                return Err(mismatch(format!("has shape {dims:?}")));
+            };
             let split = crate::widen::Split::of_rank(expected.len());
             v = crate::widen::widen_values(&v, &dims, &expected, split, w.noise, &mut w.rng)
                 .map_err(|e| mismatch(format!("has shape {dims:?} ({e})")))?;

@@ -182,24 +182,20 @@ impl ExperimentArgs {
     /// report's command line.
     fn run_flags(&self) -> Vec<std::ffi::OsString> {
         let fractions: Vec<String> = self.fractions.iter().map(f64::to_string).collect();
-        let mut v: Vec<std::ffi::OsString> = vec![
-            "--data".into(),
-            self.data.clone().into(),
-            "--val".into(),
-            self.val.clone().into(),
-            "--iterations".into(),
-            self.iterations.to_string().into(),
-            "--validate-every".into(),
-            self.validate_every.to_string().into(),
-            "--alpha".into(),
-            self.alpha.to_string().into(),
-            "--seed".into(),
-            self.seed.to_string().into(),
-            "--lr".into(),
-            self.lr.to_string().into(),
-            "--fractions".into(),
-            fractions.join(",").into(),
+        let flags: [(&str, std::ffi::OsString); 8] = [
+            ("--data", self.data.clone().into()),
+            ("--val", self.val.clone().into()),
+            ("--iterations", self.iterations.to_string().into()),
+            ("--validate-every", self.validate_every.to_string().into()),
+            ("--alpha", self.alpha.to_string().into()),
+            ("--seed", self.seed.to_string().into()),
+            ("--lr", self.lr.to_string().into()),
+            ("--fractions", fractions.join(",").into()),
         ];
+        let mut v: Vec<std::ffi::OsString> = flags
+            .into_iter()
+            .flat_map(|(flag, value)| [flag.into(), value])
+            .collect();
         if let Some(init) = &self.init {
             v.extend(["--init".into(), init.clone().into()]);
         }
@@ -346,13 +342,9 @@ fn widen(a: WidenArgs) -> Result<()> {
     let model = hde_train::import::load_onnx_weights_widened(wide, &a.model, widening)
         .with_context(|| format!("widening {} to alpha {}", a.model.display(), a.alpha))?;
     hde_train::export::export(&model, Graph::Plain, &a.out)?;
+    let (model, out, alpha) = (a.model.display(), a.out.display(), a.alpha);
     eprintln!(
-        "widened {} to alpha {}: {} (fine-tune it with `train --init {} --alpha {}`)",
-        a.model.display(),
-        a.alpha,
-        a.out.display(),
-        a.out.display(),
-        a.alpha
+        "widened {model} to alpha {alpha}: {out} (fine-tune it with `train --init {out} --alpha {alpha}`)"
     );
     Ok(())
 }

@@ -54,6 +54,15 @@ fn model_with_statistics(seed: u64) -> HeadingNet {
     model
 }
 
+/// `model` exported as `graph` into a fresh temporary folder `tag`:
+/// (folder, file).
+fn exported(model: &HeadingNet, graph: Graph, tag: &str) -> (PathBuf, PathBuf) {
+    let dir = tmp(tag);
+    let path = dir.join("m.onnx");
+    hde_train::export::export(model, graph, &path).expect("export");
+    (dir, path)
+}
+
 /// A pseudo-random normalised crop, values in [−1, 1).
 fn random_crop(rng: &mut rand_chacha::ChaCha8Rng) -> Vec<f32> {
     (0..CROP_TENSOR_LEN)
@@ -81,9 +90,7 @@ fn output(model: &HeadingNet, seed: u64) -> Vec<f32> {
 fn onnx_weights_load_back_exactly_and_fine_tuning_starts_from_them() {
     let _burn = burn_lock();
     let model = model_with_statistics(21);
-    let dir = tmp("import");
-    let path = dir.join("m.onnx");
-    hde_train::export::export(&model, Graph::Plain, &path).expect("export");
+    let (dir, path) = exported(&model, Graph::Plain, "import");
     let fresh = HeadingNet::new(0.25, &Device::default().autodiff());
     assert_ne!(output(&fresh, 4), output(&model, 4), "a fresh net differs");
     let loaded = hde_train::import::load_onnx_weights(fresh, &path).expect("import");
@@ -155,9 +162,7 @@ fn a_widened_model_computes_the_narrow_function_and_its_copies_part_in_training(
     use rand::SeedableRng;
     let _burn = burn_lock();
     let narrow = model_with_statistics(31);
-    let dir = tmp("widen");
-    let path = dir.join("narrow.onnx");
-    hde_train::export::export(&narrow, Graph::Plain, &path).expect("export");
+    let (dir, path) = exported(&narrow, Graph::Plain, "widen");
     let widening = || hde_train::import::Widening {
         noise: 0.1,
         rng: rand_chacha::ChaCha8Rng::seed_from_u64(3),
@@ -179,7 +184,7 @@ fn a_widened_model_computes_the_narrow_function_and_its_copies_part_in_training(
     let wide_path = dir.join("wide.onnx");
     hde_train::export::export(&wide, Graph::Plain, &wide_path).expect("export");
     let config = TrainConfig {
-        init: Some(wide_path),
+        init: Some(wide_path.clone()),
         alpha: 0.5,
         ..smoke_config(2)
     };
@@ -199,12 +204,11 @@ fn a_widened_model_computes_the_narrow_function_and_its_copies_part_in_training(
         matches!(err, hde_train::import::ImportError::Mismatch { ref name, .. } if name == "stem.conv.weight"),
         "{err}"
     );
-    let wide_file = dir.join("wide.onnx");
     let fresh = HeadingNet::new(0.25, &Device::default().autodiff());
     let err =
-        hde_train::import::load_onnx_weights_widened(fresh, &wide_file, widening()).unwrap_err();
+        hde_train::import::load_onnx_weights_widened(fresh, &wide_path, widening()).unwrap_err();
     assert!(
-        matches!(err, hde_train::import::ImportError::Mismatch { .. }),
+        matches!(err, hde_train::import::ImportError::Mismatch { ref name, .. } if name == "stem.conv.weight"),
         "{err}"
     );
     std::fs::remove_dir_all(&dir).unwrap();
@@ -216,9 +220,7 @@ fn exported_model_matches_burn_within_1e_4() {
     let device = Device::default();
     device.seed(11);
     let model = model_with_statistics(11);
-    let dir = tmp("export");
-    let path = dir.join("m.onnx");
-    hde_train::export::export(&model, Graph::Plain, &path).expect("export");
+    let (dir, path) = exported(&model, Graph::Plain, "export");
     let mut onnx = hde_daemon::model::HeadingModel::load(&ort(), &path, 1)
         .expect("exported model honours the contract");
     let valid = model.valid();
@@ -252,9 +254,7 @@ fn mirrored(x: &[f32]) -> Vec<f32> {
 fn mirror_averaged_export_matches_burn_is_mirror_equivariant_and_loads_back() {
     let _burn = burn_lock();
     let model = model_with_statistics(12);
-    let dir = tmp("mirror");
-    let path = dir.join("m.onnx");
-    hde_train::export::export(&model, Graph::MirrorAveraged, &path).expect("export");
+    let (dir, path) = exported(&model, Graph::MirrorAveraged, "mirror");
     let mut onnx = hde_daemon::model::HeadingModel::load(&ort(), &path, 1)
         .expect("a mirror-averaged model honours the contract");
     let valid = model.valid();
