@@ -1,8 +1,10 @@
 //! Actor geometry: articulated boxes with per-face colours.
 //!
 //! A person faces +x in its own frame: feet and nose point forward, the face
-//! (skin, eyes) is on the front of the head and hair covers the back, arms
-//! and legs swing in opposition with the gait phase. A car faces +x: white
+//! (skin, eyes) is on the front of the head and hair, of a colour that stands
+//! out from the skin, covers the back; arms and legs swing in opposition with
+//! the gait phase, knees bend backwards (most while the leg swings through)
+//! and elbows forwards, as in a human gait. A car faces +x: white
 //! headlights and a windscreen at the front, red tail lights at the back.
 
 use nalgebra::{Point3, Translation3, UnitQuaternion, Vector3};
@@ -97,7 +99,43 @@ const HAIR: &[Rgb] = &[
     [90.0, 60.0, 30.0],
     [200.0, 170.0, 90.0],
     [120.0, 120.0, 120.0],
+    [205.0, 205.0, 200.0],
 ];
+
+/// Least colour distance (RGB, 0–255) between a person's skin and hair, so
+/// that the face (front) and the back of the head differ: with the palettes
+/// alone, dark skin under dark hair or fair skin under blond hair made the
+/// two sides of the head the same colour, and such persons were the ones the
+/// heading regressor confused front and back on most.
+const HAIR_SKIN_CONTRAST: f32 = 80.0;
+
+fn distance(a: Rgb, b: Rgb) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f32>()
+        .sqrt()
+}
+
+/// A hair colour that stands out from `skin` by [`HAIR_SKIN_CONTRAST`].
+fn hair_for(skin: Rgb, rng: &mut ChaCha8Rng) -> Rgb {
+    let apart: Vec<Rgb> = HAIR
+        .iter()
+        .copied()
+        .filter(|&h| distance(h, skin) >= HAIR_SKIN_CONTRAST * 1.25)
+        .collect();
+    // Every skin tone has at least one palette hair far from it (a unit test
+    // checks); the fallback keeps the function total regardless.
+    let palette = if apart.is_empty() { HAIR } else { &apart[..] };
+    for _ in 0..8 {
+        let hair = color(rng, palette);
+        if distance(hair, skin) >= HAIR_SKIN_CONTRAST {
+            return hair;
+        }
+    }
+    palette[0]
+}
+
 const CAR: &[Rgb] = &[
     [200.0, 20.0, 20.0],
     [20.0, 40.0, 160.0],
@@ -112,22 +150,28 @@ impl Appearance {
     /// A random appearance for `kind`.
     pub fn random(kind: ActorKind, rng: &mut ChaCha8Rng) -> Appearance {
         match kind {
-            ActorKind::Person => Appearance {
-                kind,
-                scale: rand_range(rng, 0.9, 1.08),
-                primary: color(rng, CLOTHES),
-                secondary: color(rng, TROUSERS),
-                skin: color(rng, SKIN),
-                hair: color(rng, HAIR),
-                shoes: color(
-                    rng,
-                    &[
-                        [20.0, 20.0, 20.0],
-                        [230.0, 230.0, 230.0],
-                        [110.0, 60.0, 30.0],
-                    ],
-                ),
-            },
+            ActorKind::Person => {
+                let scale = rand_range(rng, 0.9, 1.08);
+                let primary = color(rng, CLOTHES);
+                let secondary = color(rng, TROUSERS);
+                let skin = color(rng, SKIN);
+                Appearance {
+                    kind,
+                    scale,
+                    primary,
+                    secondary,
+                    skin,
+                    hair: hair_for(skin, rng),
+                    shoes: color(
+                        rng,
+                        &[
+                            [20.0, 20.0, 20.0],
+                            [230.0, 230.0, 230.0],
+                            [110.0, 60.0, 30.0],
+                        ],
+                    ),
+                }
+            }
             ActorKind::Car => {
                 let body = color(rng, CAR);
                 Appearance {
@@ -182,29 +226,52 @@ pub(crate) fn parts(actor: &ActorState, look: &Appearance) -> Vec<Part> {
     b.parts
 }
 
+/// Knee flexion of a leg whose hip angle is `swing · sin(phase) · sign`
+/// (positive swings the leg backwards): a little while the leg bears weight,
+/// most while it swings forwards (the hip angle decreasing), none when the
+/// person stands (`swing` = 0).
+fn knee_flexion(swing: f64, phase: f64, sign: f64) -> f64 {
+    swing * (0.3 + 1.6 * (-sign * phase.cos()).max(0.0))
+}
+
 fn person(b: &mut Builder, actor: &ActorState, look: &Appearance) {
     let k = look.scale;
     let swing = actor.swing * actor.phase.sin();
-    let leg_len = 0.82 * k;
-    // The stance foot touches the ground: the hip drops as the legs spread.
-    let hip_z = leg_len * swing.abs().cos() + 0.06 * k;
+    let (thigh, shin) = (0.44 * k, 0.38 * k);
     let pitch = |a: f64| UnitQuaternion::from_axis_angle(&Vector3::y_axis(), a);
     let none = UnitQuaternion::identity();
-    for (side, phase_sign) in [(1.0, 1.0), (-1.0, -1.0)] {
-        let a = swing * phase_sign;
+    // (hip angle, knee flexion) of each leg; a positive angle swings the
+    // part backwards.
+    let legs = [1.0, -1.0].map(|phase_sign| {
+        (
+            swing * phase_sign,
+            knee_flexion(actor.swing, actor.phase, phase_sign),
+        )
+    });
+    // The stance foot touches the ground: the hip sits as high as the longer
+    // vertical reach of the two legs.
+    let reach = |(a, knee): (f64, f64)| thigh * a.cos() + shin * (a + knee).cos();
+    let hip_z = reach(legs[0]).max(reach(legs[1])) + 0.06 * k;
+    for (side, (a, knee)) in [1.0, -1.0].into_iter().zip(legs) {
         let r = pitch(a);
         let hip = Vector3::new(0.0, 0.1 * k * side, hip_z);
-        let leg_centre = hip + r * Vector3::new(0.0, 0.0, -leg_len / 2.0);
         b.add(
-            leg_centre,
+            hip + r * Vector3::new(0.0, 0.0, -thigh / 2.0),
             r,
-            Vector3::new(0.07, 0.07, leg_len / 2.0) * k,
+            Vector3::new(0.075 * k, 0.075 * k, thigh / 2.0),
+            uniform(look.secondary),
+        );
+        let knee_at = hip + r * Vector3::new(0.0, 0.0, -thigh);
+        let r = pitch(a + knee);
+        b.add(
+            knee_at + r * Vector3::new(0.0, 0.0, -shin / 2.0),
+            r,
+            Vector3::new(0.065 * k, 0.065 * k, shin / 2.0),
             uniform(look.secondary),
         );
         // Foot: longer forward than back, so the front is visible.
-        let foot = hip + r * Vector3::new(0.07 * k, 0.0, -leg_len - 0.03 * k);
         b.add(
-            foot,
+            knee_at + r * Vector3::new(0.07 * k, 0.0, -shin - 0.03 * k),
             r,
             Vector3::new(0.13, 0.055, 0.03) * k,
             uniform(look.shoes),
@@ -218,19 +285,28 @@ fn person(b: &mut Builder, actor: &ActorState, look: &Appearance) {
         uniform(look.primary),
     );
     let shoulder_z = hip_z + 0.56 * k;
+    // Elbows bend forwards, a little more when walking.
+    let elbow = 0.3 + 0.6 * actor.swing;
     for (side, phase_sign) in [(1.0, -1.0), (-1.0, 1.0)] {
-        let r = pitch(swing * phase_sign * 0.8);
+        let a = swing * phase_sign * 0.8;
+        let r = pitch(a);
         let shoulder = Vector3::new(0.0, 0.26 * k * side, shoulder_z);
-        let arm = shoulder + r * Vector3::new(0.0, 0.0, -0.3 * k);
         b.add(
-            arm,
+            shoulder + r * Vector3::new(0.0, 0.0, -0.15 * k),
             r,
-            Vector3::new(0.05, 0.05, 0.3) * k,
+            Vector3::new(0.05, 0.05, 0.15) * k,
             uniform(look.primary),
         );
-        let hand = shoulder + r * Vector3::new(0.0, 0.0, -0.64 * k);
+        let elbow_at = shoulder + r * Vector3::new(0.0, 0.0, -0.3 * k);
+        let r = pitch(a - elbow);
         b.add(
-            hand,
+            elbow_at + r * Vector3::new(0.0, 0.0, -0.15 * k),
+            r,
+            Vector3::new(0.045, 0.045, 0.15) * k,
+            uniform(look.primary),
+        );
+        b.add(
+            elbow_at + r * Vector3::new(0.0, 0.0, -0.34 * k),
             r,
             Vector3::new(0.045, 0.04, 0.05) * k,
             uniform(look.skin),
@@ -324,4 +400,91 @@ fn car(b: &mut Builder, actor: &ActorState, look: &Appearance) {
         Vector3::new(0.025, 0.35, 0.08) * k,
         uniform([30.0, 30.0, 30.0]),
     );
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+    use rand::SeedableRng;
+
+    fn walker(phase: f64, swing: f64) -> ActorState {
+        ActorState {
+            kind: ActorKind::Person,
+            x: 0.0,
+            y: 0.0,
+            heading: 0.0,
+            speed: 1.4,
+            phase,
+            swing,
+        }
+    }
+
+    fn look(seed: u64) -> Appearance {
+        Appearance::random(ActorKind::Person, &mut ChaCha8Rng::seed_from_u64(seed))
+    }
+
+    // Part order of `person`: per leg thigh, shin, foot; torso; per arm
+    // upper arm, forearm, hand; head, hair cap, eyes, nose.
+    const SHINS: [usize; 2] = [1, 4];
+    const FEET: [usize; 2] = [2, 5];
+    const HANDS: [usize; 2] = [9, 12];
+
+    #[test]
+    fn every_skin_tone_has_a_hair_colour_that_stands_out() {
+        for skin in SKIN {
+            let far = HAIR
+                .iter()
+                .filter(|&&h| distance(h, *skin) >= HAIR_SKIN_CONTRAST * 1.25)
+                .count();
+            assert!(far >= 2, "skin {skin:?} has {far} contrasting hair colours");
+        }
+    }
+
+    proptest! {
+        #[test]
+        fn hair_never_matches_the_skin(seed in any::<u64>()) {
+            let l = look(seed);
+            prop_assert!(distance(l.hair, l.skin) >= HAIR_SKIN_CONTRAST,
+                "skin {:?} hair {:?}", l.skin, l.hair);
+        }
+
+        #[test]
+        fn a_walking_person_stands_on_its_lowest_foot_with_knees_bent_back(
+            phase in 0.0..std::f64::consts::TAU,
+            swing in 0.0..0.55f64,
+            seed in 0u64..64,
+        ) {
+            let l = look(seed);
+            let parts = parts(&walker(phase, swing), &l);
+            // The lower foot's sole is on the ground (within its own tilt).
+            let lowest = FEET.iter().map(|&f| parts[f].centre.z).fold(f64::INFINITY, f64::min);
+            prop_assert!((0.0..=0.06 * l.scale).contains(&lowest), "lowest foot at {lowest} m");
+            for (side, &s) in SHINS.iter().enumerate() {
+                // Knees bend backwards only: each shin is pitched at least as far
+                // back as its thigh.
+                let tilt = |p: &Part| (p.rotation * Vector3::z()).x;
+                prop_assert!(tilt(&parts[s]) >= tilt(&parts[s - 1]) - 1e-9, "leg {side}");
+            }
+            // Elbows bend forwards: the arms swing in opposition about a
+            // point ahead of the shoulder line.
+            let hands = HANDS.iter().map(|&h| parts[h].centre.x).sum::<f64>() / 2.0;
+            prop_assert!(hands > 0.05 * l.scale, "hands' mean x = {hands}");
+        }
+    }
+
+    #[test]
+    fn the_leg_swinging_forwards_bends_its_knee_most_and_a_standing_one_not_at_all() {
+        // phase π: the +1 leg's hip angle sin(phase) is decreasing (swinging
+        // forwards), the −1 leg bears weight.
+        let swing = 0.45;
+        let forwards = knee_flexion(swing, std::f64::consts::PI, 1.0);
+        let stance = knee_flexion(swing, std::f64::consts::PI, -1.0);
+        assert!(forwards > 0.8 && stance < 0.15, "{forwards} {stance}");
+        assert_eq!(knee_flexion(0.0, 1.0, 1.0), 0.0);
+        let standing = parts(&walker(0.0, 0.0), &look(1));
+        for &s in &SHINS {
+            assert!((standing[s].rotation * Vector3::z()).x.abs() < 1e-12);
+        }
+    }
 }
