@@ -124,8 +124,8 @@ fn hair_for(skin: Rgb, rng: &mut ChaCha8Rng) -> Rgb {
         .copied()
         .filter(|&h| distance(h, skin) >= HAIR_SKIN_CONTRAST * 1.25)
         .collect();
-    // Every skin tone has at least one palette hair far from it (a unit test
-    // checks); the fallback keeps the function total regardless.
+    // Every skin tone has palette hairs far from it (a unit test checks);
+    // the fallbacks keep the function total regardless.
     let palette = if apart.is_empty() { HAIR } else { &apart[..] };
     for _ in 0..8 {
         let hair = color(rng, palette);
@@ -133,7 +133,15 @@ fn hair_for(skin: Rgb, rng: &mut ChaCha8Rng) -> Rgb {
             return hair;
         }
     }
-    palette[0]
+    // Eight jittered draws all too close: the un-jittered colour farthest
+    // from the skin (at least 1.25 × the contrast when `apart` is not empty).
+    palette.iter().copied().fold(HAIR[0], |best, h| {
+        if distance(h, skin) > distance(best, skin) {
+            h
+        } else {
+            best
+        }
+    })
 }
 
 const CAR: &[Rgb] = &[
