@@ -109,6 +109,10 @@ const HAIR: &[Rgb] = &[
 /// heading regressor confused front and back on most.
 const HAIR_SKIN_CONTRAST: f32 = 80.0;
 
+/// The un-jittered palette hairs a skin may get lie this much farther from
+/// it than [`HAIR_SKIN_CONTRAST`], so most jittered draws keep the bound.
+const HAIR_PALETTE_MARGIN: f32 = 1.25;
+
 fn distance(a: Rgb, b: Rgb) -> f32 {
     a.iter()
         .zip(b)
@@ -122,7 +126,7 @@ fn hair_for(skin: Rgb, rng: &mut ChaCha8Rng) -> Rgb {
     let apart: Vec<Rgb> = HAIR
         .iter()
         .copied()
-        .filter(|&h| distance(h, skin) >= HAIR_SKIN_CONTRAST * 1.25)
+        .filter(|&h| distance(h, skin) >= HAIR_SKIN_CONTRAST * HAIR_PALETTE_MARGIN)
         .collect();
     // Every skin tone has palette hairs far from it (a unit test checks);
     // the fallbacks keep the function total regardless.
@@ -134,14 +138,12 @@ fn hair_for(skin: Rgb, rng: &mut ChaCha8Rng) -> Rgb {
         }
     }
     // Eight jittered draws all too close: the un-jittered colour farthest
-    // from the skin (at least 1.25 × the contrast when `apart` is not empty).
-    palette.iter().copied().fold(HAIR[0], |best, h| {
-        if distance(h, skin) > distance(best, skin) {
-            h
-        } else {
-            best
-        }
-    })
+    // from the skin (beyond the margin when `apart` is not empty).
+    palette
+        .iter()
+        .copied()
+        .max_by(|a, b| distance(*a, skin).total_cmp(&distance(*b, skin)))
+        .unwrap_or(HAIR[0])
 }
 
 const CAR: &[Rgb] = &[
@@ -214,6 +216,27 @@ impl Builder {
             colors,
         });
     }
+
+    /// A limb segment: a box of length `len` and half width `half` hanging
+    /// from the joint `from` along its own −z, pitched by `r`; returns the
+    /// joint at its far end.
+    fn segment(
+        &mut self,
+        from: Vector3<f64>,
+        r: UnitQuaternion<f64>,
+        len: f64,
+        half: f64,
+        color: Rgb,
+    ) -> Vector3<f64> {
+        let down = r * Vector3::new(0.0, 0.0, -len);
+        self.add(
+            from + down / 2.0,
+            r,
+            Vector3::new(half, half, len / 2.0),
+            uniform(color),
+        );
+        from + down
+    }
 }
 
 fn uniform(c: Rgb) -> [Rgb; 6] {
@@ -261,25 +284,13 @@ fn person(b: &mut Builder, actor: &ActorState, look: &Appearance) {
     let reach = |(a, knee): (f64, f64)| thigh * a.cos() + shin * (a + knee).cos();
     let hip_z = reach(legs[0]).max(reach(legs[1])) + 0.06 * k;
     for (side, (a, knee)) in [1.0, -1.0].into_iter().zip(legs) {
-        let r = pitch(a);
         let hip = Vector3::new(0.0, 0.1 * k * side, hip_z);
-        b.add(
-            hip + r * Vector3::new(0.0, 0.0, -thigh / 2.0),
-            r,
-            Vector3::new(0.075 * k, 0.075 * k, thigh / 2.0),
-            uniform(look.secondary),
-        );
-        let knee_at = hip + r * Vector3::new(0.0, 0.0, -thigh);
+        let knee_at = b.segment(hip, pitch(a), thigh, 0.075 * k, look.secondary);
         let r = pitch(a + knee);
-        b.add(
-            knee_at + r * Vector3::new(0.0, 0.0, -shin / 2.0),
-            r,
-            Vector3::new(0.065 * k, 0.065 * k, shin / 2.0),
-            uniform(look.secondary),
-        );
+        let ankle = b.segment(knee_at, r, shin, 0.065 * k, look.secondary);
         // Foot: longer forward than back, so the front is visible.
         b.add(
-            knee_at + r * Vector3::new(0.07 * k, 0.0, -shin - 0.03 * k),
+            ankle + r * Vector3::new(0.07 * k, 0.0, -0.03 * k),
             r,
             Vector3::new(0.13, 0.055, 0.03) * k,
             uniform(look.shoes),
@@ -297,24 +308,12 @@ fn person(b: &mut Builder, actor: &ActorState, look: &Appearance) {
     let elbow = 0.3 + 0.6 * actor.swing;
     for (side, phase_sign) in [(1.0, -1.0), (-1.0, 1.0)] {
         let a = swing * phase_sign * 0.8;
-        let r = pitch(a);
         let shoulder = Vector3::new(0.0, 0.26 * k * side, shoulder_z);
-        b.add(
-            shoulder + r * Vector3::new(0.0, 0.0, -0.15 * k),
-            r,
-            Vector3::new(0.05, 0.05, 0.15) * k,
-            uniform(look.primary),
-        );
-        let elbow_at = shoulder + r * Vector3::new(0.0, 0.0, -0.3 * k);
+        let elbow_at = b.segment(shoulder, pitch(a), 0.3 * k, 0.05 * k, look.primary);
         let r = pitch(a - elbow);
+        let wrist = b.segment(elbow_at, r, 0.3 * k, 0.045 * k, look.primary);
         b.add(
-            elbow_at + r * Vector3::new(0.0, 0.0, -0.15 * k),
-            r,
-            Vector3::new(0.045, 0.045, 0.15) * k,
-            uniform(look.primary),
-        );
-        b.add(
-            elbow_at + r * Vector3::new(0.0, 0.0, -0.34 * k),
+            wrist + r * Vector3::new(0.0, 0.0, -0.04 * k),
             r,
             Vector3::new(0.045, 0.04, 0.05) * k,
             uniform(look.skin),
@@ -443,7 +442,7 @@ mod tests {
         for skin in SKIN {
             let far = HAIR
                 .iter()
-                .filter(|&&h| distance(h, *skin) >= HAIR_SKIN_CONTRAST * 1.25)
+                .filter(|&&h| distance(h, *skin) >= HAIR_SKIN_CONTRAST * HAIR_PALETTE_MARGIN)
                 .count();
             assert!(far >= 2, "skin {skin:?} has {far} contrasting hair colours");
         }
