@@ -139,7 +139,7 @@ fn a_missing_model_is_refused_before_anything_starts() {
 fn broken_models_stop_the_run_at_start_up_naming_the_problem() {
     // (fixture, what the error must say); the fixtures are made by
     // models/standin/make_fixtures.py and checked one by one in
-    // daemon/tests/model_contract.rs; here each goes through `hde run`.
+    // model/tests/model_contract.rs; here each goes through `hde run`.
     let cases = [
         ("truncated", "ONNX Runtime cannot load model"),
         ("not_onnx", "ONNX Runtime cannot load model"),
@@ -166,7 +166,7 @@ fn broken_models_stop_the_run_at_start_up_naming_the_problem() {
     for (fixture, says) in cases {
         let inst = Instance::new("badmodel", "");
         let model = hde_integration_tests::repo_root()
-            .join("daemon/tests/fixtures")
+            .join("model/tests/fixtures")
             .join(format!("{fixture}.onnx"));
         let model = model.to_string_lossy();
         let out = inst

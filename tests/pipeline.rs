@@ -141,7 +141,11 @@ fn sigterm_stops_everything_and_leaves_nothing_behind() {
     let mut run = inst.spawn_run(&[]);
     inst.wait_pid("capture", None, Duration::from_secs(20))
         .expect("pipeline up");
-    std::thread::sleep(Duration::from_millis(500));
+    // A pose has gone through before the stop (waited for, not slept on).
+    let mut client = inst.client();
+    let first = client.wait(Duration::from_secs(20)).expect("pose client");
+    assert!(first.is_some(), "no pose within 20 s");
+    drop(client);
     assert!(!inst.remaining_services().is_empty());
     signal(run.id() as i32, Signal::SIGTERM);
     let status = wait_with_timeout(&mut run, Duration::from_secs(20));

@@ -317,8 +317,7 @@ fn an_external_trackers_boxes_drive_the_pipeline_without_the_detector() {
         status.success() && log.contains("published boxes for 30 frames"),
         "{log}"
     );
-    std::thread::sleep(Duration::from_millis(100));
-    inst.assert_clean();
+    inst.assert_clean_within(Duration::from_secs(5));
 }
 
 #[test]
@@ -358,7 +357,7 @@ fn a_camera_faster_than_the_detector_still_gets_boxes_on_every_frame() {
     let (mut seqs, mut with_tracks, mut with_actor) = (Vec::new(), 0u64, 0u64);
     // The detect stage's own counts: frames it coasted (predicted rather
     // than detected) and frames lost before it saw them (gaps in `seq`).
-    let (mut coasted, mut lost_before_detect) = (0u64, 0u64);
+    let (mut coasted, mut lost_before_detect, mut work_p50_ns) = (0u64, 0u64, 0u64);
     let mut drain = || {
         while let Some(d) = dets.receive().unwrap() {
             seqs.push(d.meta.seq);
@@ -369,6 +368,7 @@ fn a_camera_faster_than_the_detector_still_gets_boxes_on_every_frame() {
             if s.stage == Stage::Detect as u32 {
                 coasted = coasted.max(s.skipped);
                 lost_before_detect = lost_before_detect.max(s.dropped);
+                work_p50_ns = work_p50_ns.max(s.work_p50_ns);
             }
         }
     };
@@ -411,7 +411,18 @@ fn a_camera_faster_than_the_detector_still_gets_boxes_on_every_frame() {
         with_tracks as usize >= seqs.len() - 5,
         "{with_tracks} with tracks"
     );
-    assert!(coasted > 0, "the detector kept up with 60 fps?");
+    // Whether the detector had to coast depends on how fast it runs here,
+    // so that is judged by its own measured time: frames it coasted are
+    // boxed frames, and a detector whose median frame took longer than the
+    // camera's period (16.7 ms) cannot have detected every frame.
+    assert!(coasted <= boxed, "{coasted} coasted of {boxed} boxed");
+    if work_p50_ns > 1_000_000_000 / 60 {
+        assert!(
+            coasted > 0,
+            "a detector at {:.1} ms a frame kept up with 60 fps without coasting?",
+            work_p50_ns as f64 / 1e6
+        );
+    }
     // Downstream, every frame with a chosen actor becomes a pose or, when a
     // loaded machine lets crop and infer fall behind the 60 fps, a counted
     // drop: none is lost silently. Even with both cores taken by another job

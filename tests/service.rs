@@ -431,18 +431,16 @@ fn journal_fields(mut d: &[u8]) -> Vec<(String, String)> {
     fields
 }
 
+// journald's socket is a fixed path: the test gives `hde` its own /run (a
+// private mount namespace) holding a socket it reads. Where `unshare -m` is
+// refused (no CAP_SYS_ADMIN) the build script says so and the test shows as
+// ignored with that reason, never as a pass.
 #[test]
+#[cfg_attr(
+    hde_no_private_mounts,
+    ignore = "`unshare -m` is refused on this machine (needs CAP_SYS_ADMIN)"
+)]
 fn logs_go_to_journald_with_structured_fields_under_systemd() {
-    // journald's socket is a fixed path: give `hde` its own /run (a private
-    // mount namespace) holding a socket this test reads.
-    let private_run_works = std::process::Command::new("unshare")
-        .args(["-m", "true"])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if !private_run_works {
-        eprintln!("SKIPPED: `unshare -m` is not permitted here (needs CAP_SYS_ADMIN)");
-        return;
-    }
     let _one = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let inst = Instance::new("journal", "");
     let run_dir = std::env::temp_dir().join(format!("hde-journal-{}", std::process::id()));

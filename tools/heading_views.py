@@ -2,7 +2,7 @@
 """Picture of where a heading model succeeds and fails: one row per sequence
 of a dataset folder (crops/*.png + index.csv, as `hde-train gen-synthetic`
 writes), six labeled crops each, with the ground-truth heading (green) and the
-model's (red) drawn from the crop's centre per DESIGN.md's convention
+model's (red) drawn from the crop's centre per the convention of docs/architecture.md ("Angles")
 (0 = image right, +pi/2 = image up; an actor walking towards the camera
 points down).
 

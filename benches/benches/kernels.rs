@@ -3,14 +3,18 @@
 //! (`hde_benches::baseline`), and one foot-point ray-cast with the heading
 //! conversion. `cargo bench -p hde-benches --bench kernels`.
 
+// A benchmark panics on what it set up itself; criterion's macros define
+// undocumented entry points.
+#![allow(clippy::unwrap_used, clippy::expect_used, missing_docs)]
+
 use std::mem::MaybeUninit;
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use hde_benches::baseline::image_crate_crop;
-use hde_daemon::crop::{crop_into, BoxLimits, FrameView};
-use hde_daemon::geometry::{theta_world, CameraModel};
 use hde_scene::look_at;
 use hde_shm_types::{PixelBox, CROP_TENSOR_LEN};
+use hde_vision::crop::{crop_into, BoxLimits, FrameView};
+use hde_vision::geometry::{theta_world, CameraModel};
 use nalgebra::{Point3, Vector3};
 
 fn crop(c: &mut Criterion) {

@@ -39,7 +39,7 @@ struct Cli {
 
 fn main() -> Result<()> {
     let cli = Cli::parse();
-    let ort = hde_daemon::paths::ort_library(cli.ort_lib.as_deref(), "")
+    let ort = hde_model::paths::ort_library(cli.ort_lib.as_deref(), "")
         .context("ONNX Runtime library (run `make setup`)")?;
     let machine = hde_benches::measure::machine();
     let mut p50 = vec![Vec::new(); cli.models.len()];

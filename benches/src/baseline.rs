@@ -49,7 +49,7 @@ pub fn image_crate_crop(frame: &RgbImage, b: &PixelBox, out: &mut [f32]) -> Opti
 mod tests {
     use std::mem::MaybeUninit;
 
-    use hde_daemon::crop::{crop_into, BoxLimits, FrameView};
+    use hde_vision::crop::{crop_into, BoxLimits, FrameView};
 
     use super::*;
 

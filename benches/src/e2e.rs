@@ -15,13 +15,14 @@ use std::mem::MaybeUninit;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
-use hde_daemon::config::{self, Config};
-use hde_daemon::crop::{crop_into, FrameView};
-use hde_daemon::geometry::CameraModel;
-use hde_daemon::model::HeadingModel;
-use hde_daemon::stages::{capture, infer, raycast};
+use hde_config::{self, Config};
+use hde_daemon::stages::{capture, infer};
+use hde_model::heading::HeadingModel;
 use hde_scene::Scene;
 use hde_shm_types::{monotonic_ns, FrameMeta, Heading, Stage, CROP_TENSOR_LEN};
+use hde_vision::crop::{crop_into, FrameView};
+use hde_vision::geometry::CameraModel;
+use hde_vision::raycast;
 use serde::Serialize;
 
 use crate::measure::{self, Distribution, Resident};
@@ -313,7 +314,7 @@ pub fn monolithic(o: &E2eOptions, ort: &Path, model: &Path) -> Result<MonoResult
     let mut heading =
         HeadingModel::load(ort, model, cfg.model.threads).map_err(|e| mono(e.to_string()))?;
     let limits = cfg.box_limits();
-    let rc: config::Raycast = cfg.raycast.clone();
+    let rc = cfg.raycast.params();
     let mut frame = vec![0u8; w * h * 3];
     let mut crop = vec![MaybeUninit::<f32>::uninit(); CROP_TENSOR_LEN];
     let frames = (o.fps * o.seconds).round() as usize;

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use hde_daemon::model::{HeadingModel, ModelError};
+use hde_model::heading::{HeadingModel, ModelError};
 use hde_shm_types::CROP_TENSOR_LEN;
 use serde::Serialize;
 

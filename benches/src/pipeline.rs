@@ -8,7 +8,7 @@ use std::ffi::OsStr;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 
-use hde_daemon::config::Config;
+use hde_config::Config;
 use hde_daemon::ipc::{self, Input, Svc};
 use hde_shm_types::{open, ActorPose, ServiceNames, StageStats};
 use iceoryx2::node::Node;
@@ -47,9 +47,25 @@ pub struct Ports {
 pub struct Pipeline {
     /// The instance's configuration.
     pub cfg: Config,
-    ports: Option<Ports>,
+    // Fields drop in this order after `Drop::drop` stopped the child: the
+    // ports first, then the folder and what iceoryx2 keeps per domain.
+    ports: Ports,
     child: Child,
+    _leftovers: Leftovers,
+}
+
+/// Removes the instance's folder and iceoryx2 domain files when dropped
+/// (after the ports that use them).
+struct Leftovers {
     dir: PathBuf,
+    iceoryx2_prefix: String,
+}
+
+impl Drop for Leftovers {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.dir);
+        measure::remove_domain(&self.iceoryx2_prefix);
+    }
 }
 
 /// The configuration of a harness instance: prefix, a private iceoryx2
@@ -96,18 +112,21 @@ impl Pipeline {
             .stderr(Stdio::inherit())
             .spawn()
             .map_err(run_err)?;
+        let leftovers = Leftovers {
+            dir,
+            iceoryx2_prefix: cfg.instance.iceoryx2_prefix.clone(),
+        };
         Ok(Pipeline {
             cfg,
-            ports: Some(ports),
+            ports,
             child,
-            dir,
+            _leftovers: leftovers,
         })
     }
 
     /// The harness's ports.
     pub fn ports(&self) -> &Ports {
-        // Only `Drop` takes them.
-        self.ports.as_ref().expect("ports live until drop")
+        &self.ports
     }
 
     /// The supervisor's pid.
@@ -171,9 +190,6 @@ impl Drop for Pipeline {
             let _ = self.child.kill();
             let _ = self.child.wait();
         }
-        // The ports first, then what iceoryx2 keeps per domain.
-        drop(self.ports.take());
-        let _ = std::fs::remove_dir_all(&self.dir);
-        measure::remove_domain(&self.cfg.instance.iceoryx2_prefix);
+        // Then the fields: the ports, then the leftovers.
     }
 }

@@ -537,7 +537,7 @@ pub fn markdown(r: &Results, commands: &str, analysis: &str) -> String {
     let _ = writeln!(
         s,
         "Crop + square pad + resize to 192×192 + normalise to f32 NCHW. `hde` is \
-         `hde_daemon::crop::crop_into` (bilinear point sampling straight into the output); \
+         `hde_vision::crop::crop_into` (bilinear point sampling straight into the output); \
          `image` is the same job with the `image` crate (crop, paste on a grey square, \
          `resize` with `FilterType::Triangle`, convert). Boxes: small 20×40 px, medium \
          100×200 px, large 0.45·h × 0.9·h.\n"

@@ -23,7 +23,7 @@ use std::os::unix::net::UnixStream;
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use hde_daemon::config::Config;
+use hde_config::Config;
 use hde_daemon::ipc;
 use hde_shm_types::{monotonic_ns, open, FrameHeader, FrameMeta, PixelFormat, ServiceNames};
 use serde::Serialize;
@@ -279,6 +279,7 @@ fn iceoryx2_hops(
         if touch {
             touch_write(payload, seq as u8);
         }
+        // SAFETY: as above, every byte of the payload is initialised memory.
         let mut sample = unsafe { sample.assume_init() };
         *sample.user_header_mut() = FrameHeader {
             meta: FrameMeta {

@@ -21,8 +21,8 @@ use iceoryx2::prelude::*;
 use plotters::prelude::*;
 use tracing::{info, warn};
 
-use crate::config::Config;
 use crate::ipc::{self, Svc};
+use hde_config::Config;
 
 /// Font of the labels (Debian's fonts-dejavu-core, installed by setup).
 pub const FONT: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
@@ -60,9 +60,9 @@ pub enum AnnotateError {
     /// The prefix.
     #[error(transparent)]
     Name(#[from] hde_shm_types::NameError),
-    /// The WaitSet.
-    #[error("waitset: {0}")]
-    WaitSet(String),
+    /// The annotator's WaitSet failed.
+    #[error("the annotator's WaitSet failed")]
+    WaitSet(#[source] ipc::Cause),
 }
 
 /// Registers the label font with plotters once per process.
@@ -308,21 +308,14 @@ pub fn run(cfg: &Config, dir: &Path) -> Result<u64, AnnotateError> {
     let poses = ipc::input::<ActorPose, ()>(&node, &n.actor_pose(), &open::ACTOR_POSE)?;
     let ws = WaitSetBuilder::new()
         .create::<Svc>()
-        .map_err(|e| AnnotateError::WaitSet(format!("{e:?}")))?;
-    let wse =
-        |e: iceoryx2::waitset::WaitSetAttachmentError| AnnotateError::WaitSet(format!("{e:?}"));
+        .map_err(|e| AnnotateError::WaitSet(Box::new(e)))?;
+    let wse = |e: iceoryx2::waitset::WaitSetAttachmentError| AnnotateError::WaitSet(Box::new(e));
     let _g1 = ws.attach_notification(&frames.listener).map_err(wse)?;
     let _g2 = ws.attach_notification(&dets.listener).map_err(wse)?;
     let _g3 = ws.attach_notification(&poses.listener).map_err(wse)?;
-    crate::stages::accept_termination(&ws);
+    crate::signals::accept_termination(&ws);
     info!(dir = %dir.display(), "annotating frames");
-    let mut held: BTreeMap<u64, Held> = BTreeMap::new();
-    let mut boxes: BTreeMap<u64, Detections> = BTreeMap::new();
-    let mut pose_of: BTreeMap<u64, ActorPose> = BTreeMap::new();
-    let mut trail: Vec<(f64, f64)> = Vec::new();
-    let mut trail_track = 0u64;
-    let mut written = 0u64;
-    let mut newest = 0u64;
+    let mut a = Annotator::default();
     loop {
         let go = match ws.wait_and_process_once_with_timeout(
             |_| CallbackProgression::Continue,
@@ -330,11 +323,46 @@ pub fn run(cfg: &Config, dir: &Path) -> Result<u64, AnnotateError> {
         ) {
             Ok(iceoryx2::waitset::WaitSetRunResult::TerminationRequest) => false,
             Ok(iceoryx2::waitset::WaitSetRunResult::Interrupt) => {
-                !crate::stages::termination_requested(&ws)
+                !crate::signals::termination_requested(&ws)
             }
             Ok(_) => true,
-            Err(e) => return Err(AnnotateError::WaitSet(format!("{e:?}"))),
+            Err(e) => return Err(AnnotateError::WaitSet(Box::new(e))),
         };
+        a.take(&frames, &dets, &poses);
+        // Draw every frame whose pose arrived, or that waited long enough
+        // (no actor, or the pipeline dropped it); all of them at the end.
+        a.draw_ready(dir, !go);
+        a.forget_unmatched();
+        if !go {
+            break;
+        }
+    }
+    let written = a.written;
+    info!(written, dir = %dir.display(), "annotation stopped");
+    Ok(written)
+}
+
+/// What the annotator holds between wake-ups: frames (copied out of shared
+/// memory) waiting for their boxes and pose, and the filmed actor's trail.
+#[derive(Default)]
+struct Annotator {
+    held: BTreeMap<u64, Held>,
+    boxes: BTreeMap<u64, Detections>,
+    pose_of: BTreeMap<u64, ActorPose>,
+    trail: Vec<(f64, f64)>,
+    trail_track: u64,
+    written: u64,
+    newest: u64,
+}
+
+impl Annotator {
+    /// Everything that arrived on `frames`, `detections` and `actor_pose`.
+    fn take(
+        &mut self,
+        frames: &ipc::Input<[u8], FrameHeader>,
+        dets: &ipc::Input<Detections, ()>,
+        poses: &ipc::Input<ActorPose, ()>,
+    ) {
         frames.drain_events();
         dets.drain_events();
         poses.drain_events();
@@ -348,8 +376,8 @@ pub fn run(cfg: &Config, dir: &Path) -> Result<u64, AnnotateError> {
             for row in 0..hh {
                 rgb.extend_from_slice(&f.payload()[row * stride..][..w * 3]);
             }
-            newest = newest.max(h.meta.seq);
-            held.insert(
+            self.newest = self.newest.max(h.meta.seq);
+            self.held.insert(
                 h.meta.seq,
                 Held {
                     width: h.width,
@@ -359,65 +387,73 @@ pub fn run(cfg: &Config, dir: &Path) -> Result<u64, AnnotateError> {
             );
         }
         while let Ok(Some(d)) = dets.sub.receive() {
-            boxes.insert(d.meta.seq, *d.payload());
+            self.boxes.insert(d.meta.seq, *d.payload());
         }
         while let Ok(Some(p)) = poses.sub.receive() {
-            pose_of.insert(p.meta.seq, *p.payload());
+            self.pose_of.insert(p.meta.seq, *p.payload());
         }
-        // Draw every frame whose pose arrived, or that waited long enough
-        // (no actor, or the pipeline dropped it); all of them at the end.
-        let ready: Vec<u64> = held
+    }
+
+    /// Draws and writes the frames whose pose arrived or that waited
+    /// `WAIT_FRAMES`; every held frame when `all`.
+    fn draw_ready(&mut self, dir: &Path, all: bool) {
+        let newest = self.newest;
+        let ready: Vec<u64> = self
+            .held
             .keys()
             .copied()
-            .filter(|s| !go || pose_of.contains_key(s) || s + WAIT_FRAMES <= newest)
+            .filter(|s| all || self.pose_of.contains_key(s) || s + WAIT_FRAMES <= newest)
             .collect();
         for seq in ready {
-            let Some(mut f) = held.remove(&seq) else {
+            let Some(mut f) = self.held.remove(&seq) else {
                 continue;
             };
-            let pose = pose_of.remove(&seq);
+            let pose = self.pose_of.remove(&seq);
             if let Some(p) = pose.filter(|p| p.status & pose_status::VALID != 0) {
-                // The path of the actor being filmed, not a mix of actors.
-                if p.track_id != trail_track {
-                    trail.clear();
-                    trail_track = p.track_id;
-                }
-                trail.push((p.x, p.y));
-                if trail.len() > TRAIL {
-                    trail.remove(0);
-                }
+                self.extend_trail(&p);
             }
-            let d = boxes.remove(&seq);
+            let d = self.boxes.remove(&seq);
             if let Err(e) = draw(
                 &mut f.rgb,
                 f.width,
                 f.height,
                 d.as_ref(),
                 pose.as_ref(),
-                &trail,
+                &self.trail,
             ) {
                 warn!(seq, error = %e, error_kind = "annotate", "cannot draw");
                 continue;
             }
             match write_png(dir, seq, f) {
-                Ok(_) => written += 1,
+                Ok(_) => self.written += 1,
                 Err(e) => warn!(seq, error = %e, error_kind = "annotate", "cannot write"),
             }
         }
-        // Boxes and poses of frames never seen (or already drawn).
-        let oldest = held
+    }
+
+    /// The path of the actor being filmed, not a mix of actors.
+    fn extend_trail(&mut self, p: &ActorPose) {
+        if p.track_id != self.trail_track {
+            self.trail.clear();
+            self.trail_track = p.track_id;
+        }
+        self.trail.push((p.x, p.y));
+        if self.trail.len() > TRAIL {
+            self.trail.remove(0);
+        }
+    }
+
+    /// Boxes and poses of frames never seen (or already drawn).
+    fn forget_unmatched(&mut self) {
+        let oldest = self
+            .held
             .keys()
             .next()
             .copied()
-            .unwrap_or(newest.saturating_sub(WAIT_FRAMES));
-        boxes.retain(|s, _| *s + 2 * WAIT_FRAMES > oldest);
-        pose_of.retain(|s, _| *s + 2 * WAIT_FRAMES > oldest);
-        if !go {
-            break;
-        }
+            .unwrap_or(self.newest.saturating_sub(WAIT_FRAMES));
+        self.boxes.retain(|s, _| *s + 2 * WAIT_FRAMES > oldest);
+        self.pose_of.retain(|s, _| *s + 2 * WAIT_FRAMES > oldest);
     }
-    info!(written, dir = %dir.display(), "annotation stopped");
-    Ok(written)
 }
 
 #[cfg(test)]

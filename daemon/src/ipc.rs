@@ -11,11 +11,14 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 
-use crate::config::Config;
+use hde_config::Config;
 
 /// The service type every stage uses (ports are not `Send`; each stage is
 /// single-threaded).
 pub type Svc = ipc::Service;
+
+/// An error of iceoryx2 (or of naming), kept as the cause of ours.
+pub type Cause = Box<dyn std::error::Error + Send + Sync + 'static>;
 
 /// A port or node could not be set up.
 #[derive(Debug, thiserror::Error)]
@@ -24,22 +27,28 @@ pub enum IpcError {
     #[error(transparent)]
     Open(#[from] OpenError),
     /// Creating a port or node failed.
-    #[error("cannot create {what} for {service:?}: {reason}")]
+    #[error("cannot create the {what} of {service:?}")]
     Port {
         /// "publisher", "subscriber", "listener", "notifier" or "node".
         what: &'static str,
         /// Service or node name.
         service: String,
         /// iceoryx2's error.
-        reason: String,
+        #[source]
+        source: Cause,
     },
 }
 
-fn port_err(what: &'static str, service: &str, e: impl Debug) -> IpcError {
+/// [`IpcError::Port`] for the `what` port of `service`.
+pub fn port_err(
+    what: &'static str,
+    service: &str,
+    e: impl std::error::Error + Send + Sync + 'static,
+) -> IpcError {
     IpcError::Port {
         what,
         service: service.to_owned(),
-        reason: format!("{e:?}"),
+        source: Box::new(e),
     }
 }
 
@@ -203,66 +212,14 @@ where
     })
 }
 
-/// Window of recent durations with percentiles.
-#[derive(Debug, Clone, Default)]
-pub struct Window {
-    values: Vec<u64>,
-    next: usize,
-}
-
-impl Window {
-    const CAP: usize = 512;
-
-    /// Adds one value, overwriting the oldest when full.
-    pub fn push(&mut self, v: u64) {
-        if self.values.len() < Self::CAP {
-            self.values.push(v);
-        } else {
-            self.values[self.next] = v;
-            self.next = (self.next + 1) % Self::CAP;
-        }
-    }
-
-    /// The `q`-quantile (0..=1) by nearest rank; 0 when empty.
-    pub fn quantile(&self, q: f64) -> u64 {
-        let mut v = self.values.clone();
-        quantile_of(&mut v, q)
-    }
-
-    /// Empties the window.
-    pub fn clear(&mut self) {
-        self.values.clear();
-        self.next = 0;
-    }
-}
-
-/// Nearest-rank quantile of `v` (sorted in place); 0 when empty.
-pub fn quantile_of(v: &mut [u64], q: f64) -> u64 {
-    if v.is_empty() {
-        return 0;
-    }
-    v.sort_unstable();
-    let rank = ((q.clamp(0.0, 1.0) * v.len() as f64).ceil() as usize).clamp(1, v.len());
-    v[rank - 1]
-}
-
-/// How often this stage process was restarted before, as the supervisor
-/// says in `HDE_RESTARTS` (0 when absent or malformed).
-fn restarts_from_env() -> u32 {
-    std::env::var(crate::supervisor::RESTARTS_ENV)
-        .ok()
-        .and_then(|v| v.trim().parse().ok())
-        .unwrap_or(0)
-}
-
 /// Publishes a stage's [`StageStats`] about once a second and on state
 /// changes.
 pub struct StatsReporter {
     out: Output<StageStats, ()>,
     /// The counters; stages update them directly.
     pub stats: StageStats,
-    work: Window,
-    latency: Window,
+    work: crate::quantile::Window,
+    latency: crate::quantile::Window,
 }
 
 impl StatsReporter {
@@ -273,11 +230,11 @@ impl StatsReporter {
             stats: StageStats {
                 stage: stage as u32,
                 pid: std::process::id(),
-                restarts: restarts_from_env(),
+                restarts: crate::launch::restarts_from_env(),
                 ..Default::default()
             },
-            work: Window::default(),
-            latency: Window::default(),
+            work: Default::default(),
+            latency: Default::default(),
         })
     }
 
@@ -301,25 +258,5 @@ impl StatsReporter {
             Ok(_) => self.out.notify(),
             Err(e) => tracing::warn!(error = ?e, "cannot publish stats"),
         }
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn quantiles_by_nearest_rank() {
-        let mut v: Vec<u64> = (1..=100).collect();
-        assert_eq!(quantile_of(&mut v, 0.5), 50);
-        assert_eq!(quantile_of(&mut v, 0.99), 99);
-        assert_eq!(quantile_of(&mut v, 1.0), 100);
-        assert_eq!(quantile_of(&mut [], 0.5), 0);
-        let mut w = Window::default();
-        for i in 0..2000 {
-            w.push(i);
-        }
-        // Only the newest 512 values remain.
-        assert_eq!(w.quantile(0.0), 1488);
     }
 }

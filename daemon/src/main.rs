@@ -6,9 +6,10 @@ use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
-use hde_daemon::config::Config;
+use hde_config::Config;
+use hde_daemon::launch::{CONFIG_ENV, EPOCH_ENV};
 use hde_daemon::stages::{self, StageExit};
-use hde_daemon::supervisor::{self, RunOptions, CONFIG_ENV, EPOCH_ENV};
+use hde_daemon::supervisor::{self, RunOptions};
 use hde_shm_types::Stage;
 
 /// Actor heading and ground pose from camera frames, for a filming drone's
@@ -108,7 +109,7 @@ struct RunArgs {
     fps: Option<f64>,
     /// Synthetic scene: actor to film (person or car).
     #[arg(long)]
-    actor: Option<String>,
+    actor: Option<hde_config::SyntheticActor>,
     /// Synthetic scene: seed.
     #[arg(long)]
     seed: Option<u64>,
@@ -162,12 +163,22 @@ struct StageArgs {
     common: Common,
 }
 
+/// The config: `--config FILE`, else what the supervisor handed a child
+/// (`HDE_CONFIG_TOML`), else the built-in defaults, said in the log. An
+/// empty `HDE_CONFIG_TOML` is an error: the supervisor always sends the
+/// whole effective config, so an empty one means something else set it.
 fn load_config(common: &InstanceArgs) -> Result<Config> {
     let mut cfg = if let Some(path) = &common.config {
         Config::load(path)?
     } else if let Ok(text) = std::env::var(CONFIG_ENV) {
+        if text.trim().is_empty() {
+            bail!("{CONFIG_ENV} is set but empty; unset it to use the defaults, or pass --config FILE");
+        }
         Config::parse(&text, "configuration from the supervisor")?
     } else {
+        tracing::info!(
+            "no --config given: using the built-in defaults (`hde config defaults` prints them)"
+        );
         Config::default()
     };
     if let Some(p) = &common.prefix {
@@ -234,10 +245,10 @@ fn init_logging() -> bool {
 /// The kind of a fatal error, for the journal's `ERROR_KIND` field.
 fn error_kind(e: &anyhow::Error) -> &'static str {
     for cause in e.chain() {
-        if cause.is::<hde_daemon::config::ConfigError>() {
+        if cause.is::<hde_config::ConfigError>() {
             return "config";
         }
-        if cause.is::<hde_daemon::paths::NotFound>() {
+        if cause.is::<hde_model::paths::NotFound>() {
             return "not_found";
         }
         if cause.is::<hde_daemon::supervisor::SupervisorError>() {
@@ -285,8 +296,8 @@ fn run(args: RunArgs) -> Result<()> {
     }
     // Fail before starting anything if the model or runtime is missing.
     let lib =
-        hde_daemon::paths::ort_library(args.common.ort_lib.as_deref(), &cfg.model.ort_library)?;
-    let model = hde_daemon::paths::model(args.common.model.as_deref(), &cfg.model.path)?;
+        hde_model::paths::ort_library(args.common.ort_lib.as_deref(), &cfg.model.ort_library)?;
+    let model = hde_model::paths::model(args.common.model.as_deref(), &cfg.model.path)?;
     let infer_args = vec![
         "--model".to_owned(),
         model.display().to_string(),
@@ -296,7 +307,7 @@ fn run(args: RunArgs) -> Result<()> {
     let mut detect_args = Vec::new();
     if cfg.detect_enabled() {
         let detector =
-            hde_daemon::paths::detector(args.common.detector.as_deref(), &cfg.detect.model)?;
+            hde_model::paths::detector(args.common.detector.as_deref(), &cfg.detect.model)?;
         detect_args = vec![
             "--detector".to_owned(),
             detector.display().to_string(),
@@ -331,7 +342,7 @@ fn run(args: RunArgs) -> Result<()> {
 }
 
 fn stage(args: StageArgs) -> Result<ExitCode> {
-    stages::block_termination();
+    hde_daemon::signals::block_termination();
     let cfg = load_config(&args.common.instance)?;
     let Some(stage) = Stage::from_name(&args.name) else {
         bail!(
@@ -454,7 +465,7 @@ fn main() -> ExitCode {
         },
         Command::Top(a) => top(a),
         Command::Annotate(a) => {
-            stages::block_termination();
+            hde_daemon::signals::block_termination();
             load_config(&a.instance).and_then(|cfg| {
                 hde_daemon::annotate::run(&cfg, &a.dir)
                     .map(|_| ())

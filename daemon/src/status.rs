@@ -16,10 +16,10 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use serde::Serialize;
 
-use crate::config::Config;
 use crate::ipc::{self, Input, IpcError, Svc};
+use crate::launch::{START_ORDER, STATS_STALE};
 use crate::procfs;
-use crate::supervisor::START_ORDER;
+use hde_config::Config;
 
 /// The pipeline cannot be looked at.
 #[derive(Debug, thiserror::Error)]
@@ -42,16 +42,17 @@ pub enum StatusError {
     #[error(transparent)]
     Ipc(#[from] IpcError),
     /// iceoryx2 could not say whether the service exists.
-    #[error("cannot look up service {service:?}: {reason}")]
+    #[error("cannot look up service {service:?}")]
     Lookup {
         /// The service.
         service: String,
         /// iceoryx2's error.
-        reason: String,
+        #[source]
+        source: crate::ipc::Cause,
     },
-    /// The WaitSet failed.
-    #[error("waitset: {0}")]
-    WaitSet(String),
+    /// The monitor's WaitSet failed.
+    #[error("the monitor's WaitSet failed")]
+    WaitSet(#[source] crate::ipc::Cause),
 }
 
 /// Latency percentiles, microseconds.
@@ -251,16 +252,13 @@ fn exists(
     name: &str,
     pattern: MessagingPattern,
 ) -> Result<bool, StatusError> {
-    let sn = ServiceName::new(name).map_err(|e| StatusError::Lookup {
+    let lookup = |e: crate::ipc::Cause| StatusError::Lookup {
         service: name.to_owned(),
-        reason: format!("{e:?}"),
-    })?;
-    <Svc as iceoryx2::service::Service>::does_exist(&sn, iox, pattern).map_err(|e| {
-        StatusError::Lookup {
-            service: name.to_owned(),
-            reason: format!("{e:?}"),
-        }
-    })
+        source: e,
+    };
+    let sn = ServiceName::new(name).map_err(|e| lookup(Box::new(e)))?;
+    <Svc as iceoryx2::service::Service>::does_exist(&sn, iox, pattern)
+        .map_err(|e| lookup(Box::new(e)))
 }
 
 impl Monitor {
@@ -286,11 +284,7 @@ impl Monitor {
                     .map_err(IpcError::from)?
                     .subscriber_builder()
                     .create()
-                    .map_err(|e| IpcError::Port {
-                        what: "subscriber",
-                        service: pose_name.clone(),
-                        reason: format!("{e:?}"),
-                    })?,
+                    .map_err(|e| ipc::port_err("subscriber", &pose_name, e))?,
             )
         } else {
             None
@@ -324,10 +318,10 @@ impl Monitor {
     ) -> Result<bool, StatusError> {
         let ws = WaitSetBuilder::new()
             .create::<Svc>()
-            .map_err(|e| StatusError::WaitSet(format!("{e:?}")))?;
+            .map_err(|e| StatusError::WaitSet(Box::new(e)))?;
         let _g = ws
             .attach_notification(&self.stats.listener)
-            .map_err(|e| StatusError::WaitSet(format!("{e:?}")))?;
+            .map_err(|e| StatusError::WaitSet(Box::new(e)))?;
         let t0 = Instant::now();
         poll(&self.stats, self.poses.as_ref(), &mut self.book);
         while !(until_complete && self.book.complete()) {
@@ -400,7 +394,7 @@ impl Monitor {
             let age = b.latest_at.elapsed();
             if state != Some(StageState::Running) {
                 problems.push(format!("stage {} is {}", stage.name(), state_name(state)));
-            } else if age > crate::supervisor::STATS_STALE {
+            } else if age > STATS_STALE {
                 problems.push(format!(
                     "stage {} has not reported for {:.1} s (stuck or dead?)",
                     stage.name(),
@@ -487,10 +481,10 @@ pub fn wait(ws: &WaitSet<Svc>, timeout: Duration) -> Result<bool, StatusError> {
     use iceoryx2::waitset::WaitSetRunResult;
     match ws
         .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
-        .map_err(|e| StatusError::WaitSet(format!("{e:?}")))?
+        .map_err(|e| StatusError::WaitSet(Box::new(e)))?
     {
         WaitSetRunResult::TerminationRequest => Ok(false),
-        WaitSetRunResult::Interrupt => Ok(!crate::stages::termination_requested(ws)),
+        WaitSetRunResult::Interrupt => Ok(!crate::signals::termination_requested(ws)),
         _ => Ok(true),
     }
 }

@@ -10,7 +10,7 @@ use std::collections::BTreeMap;
 use hde_shm_types::{pose_status, ActorPose, GroundTruth, Stage};
 use serde::Serialize;
 
-use crate::ipc::quantile_of;
+use crate::quantile::quantile_of;
 
 /// Latency percentiles, microseconds.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Default)]

@@ -8,16 +8,19 @@
 //! with a message, and whatever is accepted satisfies the invariant the
 //! next stage relies on.
 
+// Test code: a panic on what it set up itself is its error report.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::mem::MaybeUninit;
 
-use hde_daemon::config::Config;
-use hde_daemon::crop::{check_box, crop_into, BoxLimits, FrameView};
-use hde_daemon::geometry::CameraModel;
-use hde_daemon::stages::raycast;
+use hde_config::Config;
 use hde_shm_types::{
     pose_status, CameraPose, Detection, Detections, FrameHeader, Heading, Intrinsics, PixelBox,
     CROP_TENSOR_LEN, MAX_DETECTIONS,
 };
+use hde_vision::crop::{check_box, crop_into, BoxLimits, FrameView};
+use hde_vision::geometry::CameraModel;
+use hde_vision::raycast;
 use nalgebra::Matrix3;
 use proptest::prelude::*;
 
@@ -240,7 +243,7 @@ proptest! {
         };
         let cam = CameraModel::from_pose(&pose).unwrap();
         let h = Heading { source_box: b, theta_image: theta, confidence: conf, class: 1, ..Default::default() };
-        let p = raycast::solve(&h, &cam, &hde_daemon::config::Raycast::default(), 0);
+        let p = raycast::solve(&h, &cam, &hde_config::Raycast::default().params(), 0);
         if p.status & pose_status::VALID != 0 {
             prop_assert!(b.is_well_formed() && theta.is_finite());
             prop_assert!(p.x.is_finite() && p.y.is_finite() && p.theta_world.is_finite() && p.range_m.is_finite());

@@ -2,7 +2,7 @@
 //! that names the file; an accepted config survives a round trip.
 #![no_main]
 
-use hde_daemon::config::Config;
+use hde_config::Config;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

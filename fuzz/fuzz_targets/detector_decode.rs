@@ -7,7 +7,7 @@
 
 use std::sync::OnceLock;
 
-use hde_daemon::detector::{anchors, decode, iou, Anchor, AnchorOptions, DecodeParams};
+use hde_vision::detection::{anchors, decode, iou, Anchor, AnchorOptions, DecodeParams};
 use libfuzzer_sys::arbitrary::{Result, Unstructured};
 use libfuzzer_sys::fuzz_target;
 

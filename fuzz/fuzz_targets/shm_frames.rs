@@ -7,7 +7,7 @@
 
 use std::mem::MaybeUninit;
 
-use hde_daemon::crop::{check_box, crop_into, BoxLimits, FrameView};
+use hde_vision::crop::{check_box, crop_into, BoxLimits, FrameView};
 use hde_shm_types::{
     Detection, Detections, FrameHeader, PixelBox, CROP_TENSOR_LEN, MAX_DETECTIONS,
 };

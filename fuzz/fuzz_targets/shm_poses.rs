@@ -5,8 +5,8 @@
 //! or a flagged one with NaN numbers, never a wrong number marked valid.
 #![no_main]
 
-use hde_daemon::geometry::CameraModel;
-use hde_daemon::stages::raycast;
+use hde_vision::geometry::CameraModel;
+use hde_vision::raycast;
 use hde_shm_types::{pose_status, CameraPose, Heading, Intrinsics, PixelBox};
 use libfuzzer_sys::arbitrary::{Result, Unstructured};
 use libfuzzer_sys::fuzz_target;
@@ -79,7 +79,7 @@ fn run(u: &mut Unstructured) -> Result<()> {
         class: u.int_in_range(0..=3u32)?,
         ..Default::default()
     };
-    let p = raycast::solve(&h, &cam, &hde_daemon::config::Raycast::default(), 0);
+    let p = raycast::solve(&h, &cam, &hde_config::Raycast::default().params(), 0);
     if p.status & pose_status::VALID != 0 {
         assert!(h.source_box.is_well_formed() && h.theta_image.is_finite());
         assert!(

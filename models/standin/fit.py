@@ -6,8 +6,8 @@ AveragePool(12x12, stride 12) -> Flatten -> Gemm -> heading [N, 2]. It honours
 the hde model contract so the whole pipeline runs before the trained MobileNet
 (hde-train) exists; its accuracy is printed, not hidden.
 
-    cargo run --release -p hde-daemon --example dump_crops -- train.bin 1000 120 60 16
-    cargo run --release -p hde-daemon --example dump_crops -- test.bin 9000 20 60 16
+    cargo run --release -p hde-vision --example dump_crops -- train.bin 1000 120 60 16
+    cargo run --release -p hde-vision --example dump_crops -- test.bin 9000 20 60 16
     python3 models/standin/fit.py train.bin test.bin models/heading-standin.onnx
 
 Needs numpy and onnx (pip install numpy onnx).

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Writes the model-contract test fixtures into daemon/tests/fixtures/.
+"""Writes the model-contract test fixtures into model/tests/fixtures/.
 
 Each file breaks the hde model contract in one way (names, shapes, element
 types, arity, not ONNX, truncated); expected.json holds the stand-in model's

@@ -1,4 +1,5 @@
 //! Times rendering: `cargo run --release -p hde-scene --example time_render -- [FRAMES]`.
+
 use hde_scene::{Scene, SceneConfig};
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let n: u64 = std::env::args()

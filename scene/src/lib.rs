@@ -9,8 +9,9 @@
 //! The daemon's synthetic source renders straight into a loaned shared-memory
 //! frame; the trainer renders sequences for its datasets. Both read the
 //! ground truth from [`FrameState::truth`]: the actor's exact box, its ground
-//! position and heading, and θ_image by the DESIGN.md convention (the ground
-//! heading vector projected at the actor's foot point).
+//! position and heading, and θ_image by the convention of
+//! `docs/architecture.md`, "Angles" (the ground heading vector projected at
+//! the actor's foot point).
 //!
 //! ```
 //! use hde_scene::{ActorKind, Scene, SceneConfig};
@@ -153,7 +154,7 @@ pub struct Truth {
     pub position: [f64; 2],
     /// Facing direction on the ground, radians counter-clockwise from +x.
     pub theta_world: f64,
-    /// Facing direction in the image at the foot point (DESIGN.md).
+    /// Facing direction in the image at the foot point (`docs/architecture.md`, "Angles").
     pub theta_image: f64,
     /// Distance camera centre → actor ground centre, metres.
     pub range_m: f64,
@@ -385,7 +386,7 @@ fn truth_of(
     }
 }
 
-/// θ_image (DESIGN.md) of a ground heading `theta_world` at ground point
+/// θ_image (`docs/architecture.md`, "Angles") of a ground heading `theta_world` at ground point
 /// `at`: the direction in the image of the projected 5 cm ground vector,
 /// counter-clockwise on screen. `None` when either end is behind the camera.
 /// What the generator's ground truth uses; tools that ask what another

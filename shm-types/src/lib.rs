@@ -31,9 +31,11 @@
 pub mod names;
 pub mod open;
 mod payloads;
+mod stats;
 
 pub use names::{NameError, ServiceNames};
 pub use payloads::*;
+pub use stats::*;
 
 /// Version of the memory layout of every payload in this crate.
 ///

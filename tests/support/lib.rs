@@ -269,6 +269,19 @@ impl Instance {
 
     /// Asserts nothing of the instance is left, then removes the domain's
     /// node counter (no process of this private domain runs any more).
+    /// [`Instance::assert_clean`] once the instance's processes had up to
+    /// `timeout` to go (a process that exited a moment ago may still be
+    /// removing its files): polls, and asserts on what is left at the end.
+    pub fn assert_clean_within(&self, timeout: Duration) {
+        let t0 = std::time::Instant::now();
+        while t0.elapsed() < timeout
+            && !(self.remaining_services().is_empty() && self.leftovers().is_empty())
+        {
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        self.assert_clean();
+    }
+
     pub fn assert_clean(&self) {
         let services = self.remaining_services();
         assert!(services.is_empty(), "services left behind: {services:?}");

@@ -1,7 +1,7 @@
 //! How much does an error in the actor's facing on the ground cost in the
 //! image-plane metric, on the frames of a synthetic set?
 //!
-//! θ_image (DESIGN.md) is the direction of the *projected* ground heading at
+//! θ_image (`docs/architecture.md`, "Angles") is the direction of the *projected* ground heading at
 //! the foot point. Seen from a low camera, a person facing nearly towards it
 //! projects to a short, almost vertical image vector whose direction swings
 //! fast with the true facing: a few degrees on the ground can be tens of

@@ -15,16 +15,16 @@
 //! hde's crop kernel (or any tool following the model contract's crop
 //! geometry). `sequence` groups temporally continuous frames; `frame` orders
 //! them (consecutive integers = consecutive samples). `theta_image` is the
-//! heading in radians by the DESIGN.md convention, or empty when the frame is
+//! heading in radians by the convention of `docs/architecture.md` ("Angles"), or empty when the frame is
 //! unlabeled. `class` is `person`, `car` or `unknown`. Bring your own footage
 //! by writing the same layout.
 
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 
-use hde_daemon::crop::{crop_to_vec, BoxLimits, FrameView};
 use hde_scene::{ActorKind, Scene, SceneConfig};
 use hde_shm_types::{PixelBox, CROP_SIZE, CROP_TENSOR_LEN};
+use hde_vision::crop::{crop_to_vec, BoxLimits, FrameView};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 

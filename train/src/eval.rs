@@ -136,8 +136,8 @@ pub fn predict_onnx(
     ort_library: &Path,
     model: &Path,
     data: &Dataset,
-) -> Result<Vec<[f32; 2]>, hde_daemon::model::ModelError> {
-    let mut m = hde_daemon::model::HeadingModel::load(ort_library, model, 2)?;
+) -> Result<Vec<[f32; 2]>, hde_model::heading::ModelError> {
+    let mut m = hde_model::heading::HeadingModel::load(ort_library, model, 2)?;
     let mut preds = Vec::new();
     let mut x = Vec::new();
     for c in data.crops.iter().filter(|c| c.theta.is_some()) {
@@ -153,7 +153,7 @@ pub fn evaluate_onnx(
     ort_library: &Path,
     model: &Path,
     data: &Dataset,
-) -> Result<Metrics, hde_daemon::model::ModelError> {
+) -> Result<Metrics, hde_model::heading::ModelError> {
     Ok(metrics(data, &predict_onnx(ort_library, model, data)?))
 }
 

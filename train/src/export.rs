@@ -89,8 +89,8 @@ pub fn to_onnx(model: &HeadingNet, graph: Graph) -> Result<Vec<u8>, ExportError>
         .map_err(|e| ExportError::Capture(e.to_string()))?;
     rename_io(
         onnx.as_bytes(),
-        hde_daemon::model::INPUT_NAME,
-        hde_daemon::model::OUTPUT_NAME,
+        hde_model::heading::INPUT_NAME,
+        hde_model::heading::OUTPUT_NAME,
     )
 }
 

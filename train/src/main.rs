@@ -451,7 +451,7 @@ fn train(a: TrainArgs) -> Result<()> {
 
 fn eval(a: EvalArgs) -> Result<()> {
     let data = load(&a.data)?;
-    let lib = hde_daemon::paths::ort_library(a.ort_lib.as_deref(), "")?;
+    let lib = hde_model::paths::ort_library(a.ort_lib.as_deref(), "")?;
     let preds = hde_train::eval::predict_onnx(&lib, &a.model, &data)?;
     let m = hde_train::eval::metrics(&data, &preds);
     if a.per_sequence {

@@ -2,6 +2,9 @@
 //! training run with checkpoint/resume. Needs the ONNX Runtime library that
 //! `make setup` fetches.
 
+// Test code: a panic is the failure report.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::PathBuf;
 use std::sync::{Mutex, MutexGuard};
 
@@ -17,8 +20,8 @@ use rand::{Rng, SeedableRng};
 fn ort() -> PathBuf {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../.deps/onnxruntime")
-        .join(hde_daemon::paths::ORT_LIBRARY);
-    hde_daemon::paths::ort_library(Some(&p), "").expect("ONNX Runtime library: run `make setup`")
+        .join(hde_model::paths::ORT_LIBRARY);
+    hde_model::paths::ort_library(Some(&p), "").expect("ONNX Runtime library: run `make setup`")
 }
 
 /// burn keeps process-wide state (flex's RNG, autodiff's graph): tests that
@@ -221,7 +224,7 @@ fn exported_model_matches_burn_within_1e_4() {
     device.seed(11);
     let model = model_with_statistics(11);
     let (dir, path) = exported(&model, Graph::Plain, "export");
-    let mut onnx = hde_daemon::model::HeadingModel::load(&ort(), &path, 1)
+    let mut onnx = hde_model::heading::HeadingModel::load(&ort(), &path, 1)
         .expect("exported model honours the contract");
     let valid = model.valid();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
@@ -255,7 +258,7 @@ fn mirror_averaged_export_matches_burn_is_mirror_equivariant_and_loads_back() {
     let _burn = burn_lock();
     let model = model_with_statistics(12);
     let (dir, path) = exported(&model, Graph::MirrorAveraged, "mirror");
-    let mut onnx = hde_daemon::model::HeadingModel::load(&ort(), &path, 1)
+    let mut onnx = hde_model::heading::HeadingModel::load(&ort(), &path, 1)
         .expect("a mirror-averaged model honours the contract");
     let valid = model.valid();
     let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(8);

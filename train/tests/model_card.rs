@@ -6,6 +6,9 @@
 //! forgets to update `models/heading-mobilenet-a025.md` fails here, and so
 //! does a generator change that moves the test set under the card.
 
+// Test code: a panic on what it set up itself is its error report.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::PathBuf;
 
 use hde_train::data::{Dataset, SyntheticSpec};
@@ -25,10 +28,10 @@ fn the_default_model_scores_what_its_card_says_on_the_held_out_set() {
     let root = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..");
     let lib = root
         .join(".deps/onnxruntime")
-        .join(hde_daemon::paths::ORT_LIBRARY);
-    let lib = hde_daemon::paths::ort_library(Some(&lib), "")
+        .join(hde_model::paths::ORT_LIBRARY);
+    let lib = hde_model::paths::ort_library(Some(&lib), "")
         .expect("ONNX Runtime library: run `make setup`");
-    let model = root.join("models").join(hde_daemon::paths::DEFAULT_MODEL);
+    let model = root.join("models").join(hde_model::paths::DEFAULT_MODEL);
     let spec = SyntheticSpec {
         seed: 9000,
         sequences: 40,

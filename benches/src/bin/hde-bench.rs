@@ -64,10 +64,10 @@ struct Cli {
 fn main() -> Result<()> {
     let cli = Cli::parse();
     let hde = measure::hde_binary(cli.hde.as_deref()).map_err(anyhow::Error::msg)?;
-    let ort = hde_daemon::paths::ort_library(cli.ort_lib.as_deref(), "")
+    let ort = hde_model::paths::ort_library(cli.ort_lib.as_deref(), "")
         .context("ONNX Runtime library (run `make setup`)")?;
     let model =
-        hde_daemon::paths::model(cli.model.as_deref(), "").context("default heading model")?;
+        hde_model::paths::model(cli.model.as_deref(), "").context("default heading model")?;
     let machine = measure::machine();
     eprintln!(
         "machine: {} × {}, load {:.2}",

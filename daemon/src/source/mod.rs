@@ -13,13 +13,7 @@
 //!   ([`images::ImageSource`]);
 //! * `synthetic` — the built-in aerial scene with ground truth.
 //!
-//! ```
-//! use hde_daemon::source::SourceUri;
-//!
-//! let uri = SourceUri::parse("file:clip.avi").unwrap();
-//! assert_eq!(uri, SourceUri::File("clip.avi".into()));
-//! assert!(SourceUri::parse("rtsp").is_err());
-//! ```
+//! The string is parsed with the config ([`SourceUri`], in `hde-config`).
 
 pub mod gst;
 pub mod images;
@@ -27,29 +21,7 @@ pub mod images;
 use std::path::PathBuf;
 use std::time::Duration;
 
-/// Where frames come from.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub enum SourceUri {
-    /// The built-in synthetic aerial scene (with ground truth).
-    Synthetic,
-    /// A video file through GStreamer's decodebin.
-    File(PathBuf),
-    /// Any GStreamer pipeline; hde appends the RGB caps and the appsink.
-    Gst(String),
-    /// A folder of images in name order.
-    Images(PathBuf),
-}
-
-/// A `--source` that cannot be parsed.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-pub enum SourceError {
-    /// Unknown scheme.
-    #[error("unknown source {0:?}: use synthetic, file:PATH, gst:PIPELINE or images:DIR")]
-    Unknown(String),
-    /// Scheme without its argument.
-    #[error("source {0:?} needs an argument after the colon")]
-    Empty(String),
-}
+pub use hde_config::source::{SourceError, SourceUri};
 
 /// A source that cannot be opened or failed while running.
 #[derive(Debug, thiserror::Error)]
@@ -111,33 +83,6 @@ impl OpenError {
     /// file, a bad pipeline string or a corrupt file will not.
     pub fn is_permanent(&self) -> bool {
         !matches!(self, OpenError::Stream { .. } | OpenError::BadFrame { .. })
-    }
-}
-
-impl SourceUri {
-    /// Parses `synthetic`, `file:PATH`, `gst:PIPELINE` or `images:DIR`.
-    pub fn parse(s: &str) -> Result<SourceUri, SourceError> {
-        if s == "synthetic" {
-            return Ok(SourceUri::Synthetic);
-        }
-        let (scheme, rest) = s
-            .split_once(':')
-            .ok_or_else(|| SourceError::Unknown(s.to_owned()))?;
-        if rest.is_empty() {
-            return Err(SourceError::Empty(s.to_owned()));
-        }
-        match scheme {
-            "file" => Ok(SourceUri::File(rest.into())),
-            "gst" => Ok(SourceUri::Gst(rest.to_owned())),
-            "images" => Ok(SourceUri::Images(rest.into())),
-            _ => Err(SourceError::Unknown(s.to_owned())),
-        }
-    }
-
-    /// Whether the source is a real camera or recording (not the synthetic
-    /// scene, which has its own boxes, poses and ground truth).
-    pub fn is_real(&self) -> bool {
-        !matches!(self, SourceUri::Synthetic)
     }
 }
 
@@ -241,33 +186,6 @@ pub fn open(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn parses_every_scheme() {
-        assert_eq!(SourceUri::parse("synthetic"), Ok(SourceUri::Synthetic));
-        assert_eq!(
-            SourceUri::parse("file:/a/b.avi"),
-            Ok(SourceUri::File("/a/b.avi".into()))
-        );
-        assert_eq!(
-            SourceUri::parse("gst:v4l2src device=/dev/video0"),
-            Ok(SourceUri::Gst("v4l2src device=/dev/video0".into()))
-        );
-        assert_eq!(
-            SourceUri::parse("images:shots"),
-            Ok(SourceUri::Images("shots".into()))
-        );
-        assert!(matches!(
-            SourceUri::parse("file:"),
-            Err(SourceError::Empty(_))
-        ));
-        assert!(matches!(
-            SourceUri::parse("rtsp"),
-            Err(SourceError::Unknown(_))
-        ));
-        assert!(!SourceUri::Synthetic.is_real());
-        assert!(SourceUri::File("x".into()).is_real());
-    }
 
     #[test]
     fn raw_frames_are_checked_against_their_buffer() {

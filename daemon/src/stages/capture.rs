@@ -27,9 +27,9 @@ use tracing::{debug, debug_span, error, info, warn};
 use super::{
     publish_err, wait_once, waitset, ws_err, StageCtx, StageError, StageExit, STATS_PERIOD,
 };
-use crate::config::{self, Config};
 use crate::ipc::{self, StatsReporter, Svc};
 use crate::source::{self, FrameSource, Next, OpenError, RawFrame, SourceOptions, SourceUri};
+use hde_config::Config;
 
 /// Runs the capture stage until a signal, the frame limit or the end of
 /// the source.
@@ -131,45 +131,7 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
         sample.send().map_err(|e| publish_err(&n.frames(), e))?;
         frames.notify();
 
-        let t = &state.truth;
-        let rect = actor_box(t);
-        if let Some(detections) = &detections {
-            let mut det = Detections {
-                meta,
-                ..Default::default()
-            };
-            if t.visible {
-                det.count = 1;
-                det.actor_index = 0;
-                det.actor_track_id = 1;
-                det.boxes[0] = Detection {
-                    rect,
-                    class: class as u32,
-                    score: 1.0,
-                    track_id: 1,
-                };
-            }
-            detections
-                .publisher
-                .send_copy(det)
-                .map_err(|e| publish_err(&n.detections(), e))?;
-            detections.notify();
-        }
-        truth
-            .publisher
-            .send_copy(GroundTruth {
-                meta,
-                x: t.position[0],
-                y: t.position[1],
-                theta_world: t.theta_world,
-                theta_image: t.theta_image,
-                range_m: t.range_m,
-                rect,
-                class: class as u32,
-                visible: t.visible as u32,
-            })
-            .map_err(|e| publish_err(&n.ground_truth(), e))?;
-        truth.notify();
+        publish_truth(detections.as_ref(), &truth, &state.truth, meta, class, n)?;
         stats.stats.published += 1;
         stats.stats.last_seq = index;
         let done = monotonic_ns();
@@ -183,6 +145,57 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
         }
         index += 1;
     }
+}
+
+/// The synthetic frame's true box on `detections` (as a perfect tracker
+/// would, when `synthetic.publish_boxes`) and its ground truth.
+fn publish_truth(
+    detections: Option<&ipc::Output<Detections, ()>>,
+    truth: &ipc::Output<GroundTruth, ()>,
+    t: &Truth,
+    meta: FrameMeta,
+    class: ActorClass,
+    n: &hde_shm_types::ServiceNames,
+) -> Result<(), StageError> {
+    let rect = actor_box(t);
+    if let Some(detections) = detections {
+        let mut det = Detections {
+            meta,
+            ..Default::default()
+        };
+        if t.visible {
+            det.count = 1;
+            det.actor_index = 0;
+            det.actor_track_id = 1;
+            det.boxes[0] = Detection {
+                rect,
+                class: class as u32,
+                score: 1.0,
+                track_id: 1,
+            };
+        }
+        detections
+            .publisher
+            .send_copy(det)
+            .map_err(|e| publish_err(&n.detections(), e))?;
+        detections.notify();
+    }
+    truth
+        .publisher
+        .send_copy(GroundTruth {
+            meta,
+            x: t.position[0],
+            y: t.position[1],
+            theta_world: t.theta_world,
+            theta_image: t.theta_image,
+            range_m: t.range_m,
+            rect,
+            class: class as u32,
+            visible: t.visible as u32,
+        })
+        .map_err(|e| publish_err(&n.ground_truth(), e))?;
+    truth.notify();
+    Ok(())
 }
 
 /// The shared-memory class of a synthetic actor.
@@ -284,6 +297,37 @@ fn first_seq(epoch_ns: Option<u64>, now: u64, fps: f64) -> (u64, u64) {
     (epoch, (now - epoch).div_ceil(period_ns))
 }
 
+/// A source's failure as the stage's error: permanent (the run ends) unless
+/// it is a live pipeline's stream error, which a restart may cure.
+fn source_failed(error: OpenError, live: bool) -> StageError {
+    let permanent = error.is_permanent() || !live;
+    StageError::SourceFailed { error, permanent }
+}
+
+/// Waits for the source's first frame (it sizes the shared-memory segment,
+/// which grows if a later frame is larger), warning every `stall` without
+/// one.
+fn first_frame(
+    src: &mut dyn FrameSource,
+    uri: &str,
+    stall: Duration,
+) -> Result<OwnedFrame, OpenError> {
+    loop {
+        match src.next_frame(stall)? {
+            Next::Frame(f) => return Ok(OwnedFrame::from(f)),
+            Next::Pending => {
+                warn!(source = %uri, waited_ms = stall.as_millis() as u64, error_kind = "source_stalled", "no first frame yet")
+            }
+            Next::End => {
+                return Err(OpenError::BadFrame {
+                    uri: uri.to_owned(),
+                    reason: "the stream ended before its first frame".into(),
+                })
+            }
+        }
+    }
+}
+
 /// Runs a real source: frames as they come, one copy into shared memory.
 fn run_real(cfg: &Config, uri: &SourceUri, epoch_ns: Option<u64>) -> Result<StageExit, StageError> {
     let opts = SourceOptions {
@@ -295,10 +339,7 @@ fn run_real(cfg: &Config, uri: &SourceUri, epoch_ns: Option<u64>) -> Result<Stag
     // A live pipeline's stream error may pass (a camera replugged): the
     // supervisor restarts capture. Anything else ends the run.
     let live = matches!(uri, SourceUri::Gst(_));
-    let failed = |error: OpenError| {
-        let permanent = error.is_permanent() || !live;
-        StageError::SourceFailed { error, permanent }
-    };
+    let failed = |error: OpenError| source_failed(error, live);
     let mut src: Box<dyn FrameSource> = match source::open(uri, &opts) {
         Some(r) => r.map_err(failed)?,
         None => {
@@ -308,23 +349,7 @@ fn run_real(cfg: &Config, uri: &SourceUri, epoch_ns: Option<u64>) -> Result<Stag
         }
     };
     let stall = Duration::from_millis(cfg.source.stall_timeout_ms);
-
-    // The first frame sizes the segment (it grows if a later frame is
-    // larger).
-    let first = loop {
-        match src.next_frame(stall).map_err(failed)? {
-            Next::Frame(f) => break OwnedFrame::from(f),
-            Next::Pending => {
-                warn!(source = %cfg.source.uri, waited_ms = stall.as_millis() as u64, error_kind = "source_stalled", "no first frame yet")
-            }
-            Next::End => {
-                return Err(failed(OpenError::BadFrame {
-                    uri: cfg.source.uri.clone(),
-                    reason: "the stream ended before its first frame".into(),
-                }))
-            }
-        }
-    };
+    let first = first_frame(src.as_mut(), &cfg.source.uri, stall).map_err(failed)?;
     info!(source = %cfg.source.uri, width = first.width, height = first.height, "first frame received");
 
     let ctx = StageCtx::new(cfg, "capture")?;
@@ -335,7 +360,7 @@ fn run_real(cfg: &Config, uri: &SourceUri, epoch_ns: Option<u64>) -> Result<Stag
         &open::FRAMES,
         first.data.len(),
     )?;
-    let poses = (cfg.camera.pose == "static")
+    let poses = (cfg.camera.pose == hde_config::CameraPose::Static)
         .then(|| ipc::output::<CameraPose, ()>(&ctx.node, &n.camera_pose(), &open::CAMERA_POSE))
         .transpose()?;
     let mut stats = StatsReporter::new(&ctx.node, n, Stage::Capture)?;
@@ -445,7 +470,7 @@ impl OwnedFrame {
 struct Publisher<'a> {
     frames: &'a ipc::Output<[u8], FrameHeader>,
     poses: Option<&'a ipc::Output<CameraPose, ()>>,
-    camera: &'a config::Camera,
+    camera: &'a hde_config::Camera,
     source_id: u32,
     frames_name: String,
     pose_name: String,
@@ -513,7 +538,7 @@ impl Publisher<'_> {
 /// as row-major rotation and translation (camera axes x right, y down, z
 /// forward).
 pub fn static_camera(
-    c: &config::Camera,
+    c: &hde_config::Camera,
     width: u32,
     height: u32,
 ) -> (Intrinsics, [f64; 9], [f64; 3]) {
@@ -587,7 +612,7 @@ mod tests {
 
     #[test]
     fn static_camera_axes_follow_yaw_pitch_and_roll() {
-        let mut c = config::Camera {
+        let mut c = hde_config::Camera {
             pitch_deg: 0.0,
             ..Default::default()
         };
@@ -616,7 +641,7 @@ mod tests {
 
     #[test]
     fn intrinsics_scale_with_the_frame_size() {
-        let c = config::Camera {
+        let c = hde_config::Camera {
             fx: 800.0,
             cx: 383.5,
             cy: 287.5,
@@ -629,7 +654,7 @@ mod tests {
         let (k, _, _) = static_camera(&c, 384, 288);
         assert_eq!((k.fx, k.fy, k.cx, k.cy), (400.0, 400.0, 191.5, 143.5));
         // From the field of view: 90° over 640 px is f = 320.
-        let c = config::Camera {
+        let c = hde_config::Camera {
             hfov_deg: 90.0,
             ..Default::default()
         };

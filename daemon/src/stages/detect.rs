@@ -17,10 +17,11 @@ use super::{
     STATS_PERIOD,
 };
 use super::{wait_input, Wake};
-use crate::config::Config;
-use crate::detector::{class_index, DecodeParams, Detector};
 use crate::ipc::{self, StatsReporter};
-use crate::tracker::{Observation, Selection, Tracker};
+use hde_config::Config;
+use hde_model::detector::Detector;
+use hde_vision::detection::{class_index, DecodeParams};
+use hde_vision::tracker::{Observation, Selection, Tracker};
 
 /// Runs the detect stage until a signal. `detector` and `ort_lib` override
 /// the config (command-line flags).
@@ -29,11 +30,15 @@ pub fn run(
     detector: Option<&Path>,
     ort_lib: Option<&Path>,
 ) -> Result<StageExit, StageError> {
-    let lib = crate::paths::ort_library(ort_lib, &cfg.model.ort_library)?;
-    let path = crate::paths::detector(detector, &cfg.detect.model)?;
+    let lib = hde_model::paths::ort_library(ort_lib, &cfg.model.ort_library)?;
+    let path = hde_model::paths::detector(detector, &cfg.detect.model)?;
     let d = &cfg.detect;
     let params = DecodeParams {
-        classes: d.classes.iter().filter_map(|c| class_index(c)).collect(),
+        classes: d
+            .classes
+            .iter()
+            .filter_map(|c| class_index(c.actor_class()))
+            .collect(),
         min_score: d.min_score,
         nms_iou: d.nms_iou,
     };

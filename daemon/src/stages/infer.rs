@@ -11,9 +11,9 @@ use super::{
     publish_err, receive_err, waitset, ws_err, StageCtx, StageError, StageExit, STATS_PERIOD,
 };
 use super::{wait_input, Wake};
-use crate::config::Config;
 use crate::ipc::{self, StatsReporter};
-use crate::model::HeadingModel;
+use hde_config::Config;
+use hde_model::heading::HeadingModel;
 
 /// `(cos, sin)` → `(θ_image, confidence)`: the angle and the vector's norm
 /// clamped to [0, 1].
@@ -28,8 +28,8 @@ pub fn run(
     model: Option<&Path>,
     ort_lib: Option<&Path>,
 ) -> Result<StageExit, StageError> {
-    let lib = crate::paths::ort_library(ort_lib, &cfg.model.ort_library)?;
-    let model_path = crate::paths::model(model, &cfg.model.path)?;
+    let lib = hde_model::paths::ort_library(ort_lib, &cfg.model.ort_library)?;
+    let model_path = hde_model::paths::model(model, &cfg.model.path)?;
     let mut model = HeadingModel::load(&lib, &model_path, cfg.model.threads)?;
     info!(model = %model_path.display(), id = format_args!("{:016x}", model.id), runtime = %lib.display(), "model loaded");
 

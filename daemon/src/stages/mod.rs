@@ -11,21 +11,15 @@ pub mod raycast;
 
 use std::time::Duration;
 
-use hde_shm_types::{NameError, ServiceNames};
+use hde_config::Config;
+use hde_shm_types::{NameError, ServiceNames, StageState};
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2::waitset::{WaitSetAttachmentId, WaitSetRunResult};
 
-use crate::config::Config;
-use crate::ipc::{IpcError, StatsReporter, Svc};
-use hde_shm_types::StageState;
+use crate::ipc::{Cause, IpcError, StatsReporter, Svc};
 
-/// Exit status of `hde stage capture` whose source failed for good (a
-/// missing file, a bad pipeline string, a recording that is corrupt): the
-/// supervisor ends the run with an error instead of restarting it.
-pub const SOURCE_FAILED_EXIT: u8 = 3;
-
-/// How often each stage publishes its stats.
-pub const STATS_PERIOD: Duration = Duration::from_secs(1);
+pub use crate::launch::{SOURCE_FAILED_EXIT, STATS_PERIOD};
+pub(crate) use crate::signals::{accept_termination, termination_requested};
 
 /// Why a stage stopped.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -47,10 +41,10 @@ pub enum StageError {
     Name(#[from] NameError),
     /// The model.
     #[error(transparent)]
-    Model(#[from] crate::model::ModelError),
+    Model(#[from] hde_model::heading::ModelError),
     /// ONNX Runtime or the model file could not be found.
     #[error(transparent)]
-    NotFound(#[from] crate::paths::NotFound),
+    NotFound(#[from] hde_model::paths::NotFound),
     /// The synthetic scene.
     #[error(transparent)]
     Scene(#[from] hde_scene::SceneError),
@@ -66,24 +60,26 @@ pub enum StageError {
         /// A missing file, a bad pipeline, a recording that broke.
         permanent: bool,
     },
-    /// The WaitSet failed.
-    #[error("waitset: {0}")]
-    WaitSet(String),
+    /// The stage's WaitSet failed (creating, attaching or waiting).
+    #[error("the stage's WaitSet failed")]
+    WaitSet(#[source] Cause),
     /// Sending or loaning a sample failed.
-    #[error("cannot publish on {service}: {reason}")]
+    #[error("cannot publish on {service}")]
     Publish {
         /// The service.
         service: String,
         /// iceoryx2's error.
-        reason: String,
+        #[source]
+        source: Cause,
     },
     /// Receiving failed.
-    #[error("cannot receive from {service}: {reason}")]
+    #[error("cannot receive from {service}")]
     Receive {
         /// The service.
         service: String,
         /// iceoryx2's error.
-        reason: String,
+        #[source]
+        source: Cause,
     },
 }
 
@@ -103,26 +99,30 @@ impl StageCtx {
 }
 
 pub(crate) fn waitset() -> Result<WaitSet<Svc>, StageError> {
-    WaitSetBuilder::new()
-        .create::<Svc>()
-        .map_err(|e| StageError::WaitSet(format!("{e:?}")))
+    WaitSetBuilder::new().create::<Svc>().map_err(ws_err)
 }
 
-pub(crate) fn ws_err(e: impl core::fmt::Debug) -> StageError {
-    StageError::WaitSet(format!("{e:?}"))
+pub(crate) fn ws_err(e: impl std::error::Error + Send + Sync + 'static) -> StageError {
+    StageError::WaitSet(Box::new(e))
 }
 
-pub(crate) fn publish_err(service: &str, e: impl core::fmt::Debug) -> StageError {
+pub(crate) fn publish_err(
+    service: &str,
+    e: impl std::error::Error + Send + Sync + 'static,
+) -> StageError {
     StageError::Publish {
         service: service.to_owned(),
-        reason: format!("{e:?}"),
+        source: Box::new(e),
     }
 }
 
-pub(crate) fn receive_err(service: &str, e: impl core::fmt::Debug) -> StageError {
+pub(crate) fn receive_err(
+    service: &str,
+    e: impl std::error::Error + Send + Sync + 'static,
+) -> StageError {
     StageError::Receive {
         service: service.to_owned(),
-        reason: format!("{e:?}"),
+        source: Box::new(e),
     }
 }
 
@@ -180,40 +180,6 @@ pub(crate) fn wait_input(
     })
 }
 
-/// SIGINT and SIGTERM (also blocked by the supervisor before `exec`).
-pub fn termination_signals() -> nix::sys::signal::SigSet {
-    let mut set = nix::sys::signal::SigSet::empty();
-    set.add(nix::sys::signal::Signal::SIGINT);
-    set.add(nix::sys::signal::Signal::SIGTERM);
-    set
-}
-
-/// Blocks SIGINT and SIGTERM in this thread (and in processes it spawns).
-/// A stage starts with them blocked, so a stop request during start-up
-/// cannot kill it half-way through creating its node and ports; see
-/// [`accept_termination`].
-pub fn block_termination() {
-    // Failure leaves the default disposition, which is what we had before.
-    let _ = nix::sys::signal::pthread_sigmask(
-        nix::sys::signal::SigmaskHow::SIG_BLOCK,
-        Some(&termination_signals()),
-        None,
-    );
-}
-
-/// Installs iceoryx2's termination handler (by one non-blocking wait) and
-/// unblocks SIGINT/SIGTERM: a request that arrived during start-up is
-/// delivered now and makes the next wait return, so the stage stops cleanly.
-pub(crate) fn accept_termination(ws: &WaitSet<Svc>) {
-    let _ =
-        ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO);
-    let _ = nix::sys::signal::pthread_sigmask(
-        nix::sys::signal::SigmaskHow::SIG_UNBLOCK,
-        Some(&termination_signals()),
-        None,
-    );
-}
-
 /// Runs one wait of a stage's WaitSet; `Ok(false)` when a termination
 /// signal arrived.
 pub(crate) fn wait_once<F: FnMut(WaitSetAttachmentId<Svc>) -> CallbackProgression>(
@@ -229,18 +195,6 @@ pub(crate) fn wait_once<F: FnMut(WaitSetAttachmentId<Svc>) -> CallbackProgressio
         WaitSetRunResult::Interrupt => Ok(!termination_requested(ws)),
         WaitSetRunResult::StopRequest | WaitSetRunResult::AllEventsHandled => Ok(true),
     }
-}
-
-/// After a WaitSet reported `Interrupt`: whether it was SIGINT/SIGTERM.
-/// iceoryx2 reports every interrupted wait as `Interrupt`, also the one a
-/// stop and continue (SIGSTOP, SIGCONT: a debugger, job control, a frozen
-/// cgroup) causes; a real termination request is remembered by its signal
-/// handler and returned by the next wait before it sleeps.
-pub fn termination_requested(ws: &WaitSet<Svc>) -> bool {
-    matches!(
-        ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::ZERO),
-        Ok(WaitSetRunResult::TerminationRequest) | Err(_)
-    )
 }
 
 #[cfg(test)]

@@ -3,9 +3,12 @@
 //!
 //! Needs the ONNX Runtime library that `make setup` fetches.
 
+// Test code: a panic on what it set up itself is its error report.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::PathBuf;
 
-use hde_daemon::model::{ContractMismatch, HeadingModel, ModelError};
+use hde_model::heading::{ContractMismatch, HeadingModel, ModelError};
 use hde_shm_types::CROP_TENSOR_LEN;
 
 fn fixture(name: &str) -> PathBuf {
@@ -21,8 +24,8 @@ fn repo() -> PathBuf {
 fn ort() -> PathBuf {
     let p = repo()
         .join(".deps/onnxruntime")
-        .join(hde_daemon::paths::ORT_LIBRARY);
-    hde_daemon::paths::ort_library(Some(&p), "").expect("ONNX Runtime library: run `make setup`")
+        .join(hde_model::paths::ORT_LIBRARY);
+    hde_model::paths::ort_library(Some(&p), "").expect("ONNX Runtime library: run `make setup`")
 }
 
 fn load(name: &str) -> Result<HeadingModel, ModelError> {
@@ -153,7 +156,7 @@ fn the_stand_in_model_computes_what_numpy_computes() {
 
 #[test]
 fn the_default_model_honours_the_contract_and_answers() {
-    let path = repo().join("models").join(hde_daemon::paths::DEFAULT_MODEL);
+    let path = repo().join("models").join(hde_model::paths::DEFAULT_MODEL);
     let mut model =
         HeadingModel::load(&ort(), &path, 1).expect("default model honours the contract");
     let out = model.run(&vec![0.1; CROP_TENSOR_LEN]).unwrap();

@@ -187,7 +187,7 @@ impl CameraModel {
     }
 }
 
-/// θ_image at pixel-index foot point `(u, v)` → θ_world (DESIGN.md): cast
+/// θ_image at pixel-index foot point `(u, v)` → θ_world (`docs/architecture.md`, "Angles"): cast
 /// `p` and `p + ε·(cos θ, −sin θ)` and take the direction between the hits.
 pub fn theta_world(
     cam: &CameraModel,

@@ -4,7 +4,7 @@
 //! chooses the filmed actor.
 //!
 //! ```
-//! use hde_daemon::tracker::{Tracker, TrackerConfig, Selection, Observation};
+//! use hde_vision::tracker::{Tracker, TrackerConfig, Selection, Observation};
 //! use hde_shm_types::{ActorClass, PixelBox};
 //!
 //! let mut t = Tracker::new(TrackerConfig { selection: Selection::Largest, ..Default::default() });

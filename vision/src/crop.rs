@@ -3,7 +3,7 @@
 //! writing the NCHW `f32` tensor straight into the destination (a loaned
 //! shared-memory sample on the hot path).
 //!
-//! Geometry (DESIGN.md, model contract): for box `(x0, y0, x1, y1)` in
+//! Geometry (`docs/architecture.md`, "The crop"): for box `(x0, y0, x1, y1)` in
 //! continuous pixel coordinates, `s = max(x1 − x0, y1 − y0)`; output pixel
 //! `(i, j)` samples the frame at pixel-index coordinates
 //! `x = cx − s/2 + (j + 0.5)·s/192 − 0.5`, `y = cy − s/2 + (i + 0.5)·s/192 − 0.5`.

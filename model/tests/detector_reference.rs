@@ -3,9 +3,13 @@
 //! committed frame of the test video. The model and the runtime come from
 //! `make setup`; without them this test fails and says so.
 
+// Test code: a panic on what it set up itself is its error report.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
 use std::path::{Path, PathBuf};
 
-use hde_daemon::detector::{DecodeParams, Detector};
+use hde_model::detector::Detector;
+use hde_vision::detection::DecodeParams;
 use serde_json::Value;
 
 fn root() -> PathBuf {

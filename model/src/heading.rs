@@ -1,5 +1,5 @@
 //! The heading model: ONNX Runtime through `ort`, with the model contract of
-//! DESIGN.md checked at load.
+//! `docs/architecture.md` ("The model contract") checked at load.
 //!
 //! Contract: one input `crop`, float32 `[N, 3, 192, 192]`; one output
 //! `heading`, float32 `[N, 2]` = `(cos θ_image, sin θ_image)`. `N` may be

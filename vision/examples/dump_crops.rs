@@ -1,16 +1,16 @@
 //! Writes average-pooled crops of synthetic scenes with their θ_image labels,
 //! the training data of the stand-in linear model (`models/standin/`).
 //!
-//! `cargo run --release -p hde-daemon --example dump_crops -- OUT.bin FIRST_SEED SEEDS FRAMES_PER_SEED CELLS`
+//! `cargo run --release -p hde-vision --example dump_crops -- OUT.bin FIRST_SEED SEEDS FRAMES_PER_SEED CELLS`
 //!
 //! Record layout (little-endian f32): `3·CELLS·CELLS` average-pooled features (CELLS must divide 192), then
 //! `cos θ_image, sin θ_image, class (1 person, 2 car)`.
 
 use std::io::Write;
 
-use hde_daemon::crop::{crop_to_vec, BoxLimits, FrameView};
 use hde_scene::{ActorKind, Scene, SceneConfig};
 use hde_shm_types::{PixelBox, CROP_SIZE};
+use hde_vision::crop::{crop_to_vec, BoxLimits, FrameView};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let a: Vec<String> = std::env::args().skip(1).collect();

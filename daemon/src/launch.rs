@@ -1,0 +1,72 @@
+//! The launch contract between `hde run` (the supervisor) and the processes
+//! it starts (`hde stage <name>`, `hde annotate`): the environment a child
+//! gets, the exit status by which a capture says its source is gone for
+//! good, the order stages start in and how often they report. Both sides
+//! use this module and nothing of each other (`docs/architecture.md`,
+//! "Startup and cleanup").
+
+use std::time::Duration;
+
+use hde_config::Config;
+use hde_shm_types::Stage;
+
+/// Environment variable carrying the effective config (TOML) to a child.
+pub const CONFIG_ENV: &str = "HDE_CONFIG_TOML";
+
+/// Environment variable carrying the run's timeline epoch to a restarted
+/// capture (so that its timestamps continue the first one's).
+pub const EPOCH_ENV: &str = "HDE_EPOCH_NS";
+
+/// Environment variable telling a stage how often it was restarted before
+/// (reported in `StageStats::restarts`).
+pub const RESTARTS_ENV: &str = "HDE_RESTARTS";
+
+/// Exit status of `hde stage capture` whose source failed for good (a
+/// missing file, a bad pipeline string, a recording that is corrupt): the
+/// supervisor ends the run with an error instead of restarting it.
+pub const SOURCE_FAILED_EXIT: u8 = 3;
+
+/// How often each stage publishes its stats.
+pub const STATS_PERIOD: Duration = Duration::from_secs(1);
+
+/// A stage whose last `stats` sample is older than this is stuck (three
+/// missed [`STATS_PERIOD`]s).
+pub const STATS_STALE: Duration = Duration::from_secs(3);
+
+/// The stages every pipeline runs, in start order (downstream first, so no
+/// sample is published before its consumer exists).
+pub const START_ORDER: [Stage; 4] = [Stage::Raycast, Stage::Infer, Stage::Crop, Stage::Capture];
+
+/// The stages `cfg` runs, in start order: [`START_ORDER`] with `detect`
+/// before `capture` when the detector is enabled (`detect.mode`).
+pub fn start_order(cfg: &Config) -> Vec<Stage> {
+    let mut order = START_ORDER.to_vec();
+    if cfg.detect_enabled() {
+        order.insert(3, Stage::Detect);
+    }
+    order
+}
+
+/// How often this stage process was restarted before, as the supervisor
+/// says in `HDE_RESTARTS` (0 when absent or malformed).
+pub fn restarts_from_env() -> u32 {
+    std::env::var(RESTARTS_ENV)
+        .ok()
+        .and_then(|v| v.trim().parse().ok())
+        .unwrap_or(0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn detect_starts_right_before_capture() {
+        let mut cfg = Config::default();
+        assert_eq!(start_order(&cfg), START_ORDER.to_vec());
+        cfg.source.uri = "file:clip.avi".into();
+        let order = start_order(&cfg);
+        assert_eq!(order.len(), 5);
+        assert_eq!(&order[3..], &[Stage::Detect, Stage::Capture]);
+    }
+}
