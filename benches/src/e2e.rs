@@ -219,37 +219,8 @@ pub fn pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
     let summary = run.finish()?;
     let num = |k: &str| summary.get(k).and_then(|v| v.as_u64()).unwrap_or(0);
 
-    let mut processes = Vec::new();
-    if let (Some((ta, a)), Some((tb, b, rss))) = (cpu_start, cpu_end) {
-        let wall = (tb - ta).as_secs_f64().max(1e-3);
-        for (name, pid, cb) in &b {
-            let ca = a
-                .iter()
-                .find(|(_, p, _)| p == pid)
-                .map_or(*cb, |(_, _, c)| *c);
-            processes.push(ProcessResources {
-                name: name.clone(),
-                cpu_percent: 100.0 * (cb - ca) / wall,
-                resident: rss
-                    .iter()
-                    .find(|(n, _)| n == name)
-                    .map_or_else(Resident::default, |(_, r)| *r),
-            });
-        }
-    }
-    let segments = SEGMENTS
-        .iter()
-        .zip(&seg)
-        .map(|((name, _, to), v)| {
-            let d = Distribution::of(v);
-            Segment {
-                name: (*name).to_owned(),
-                p50_us: d.p50,
-                p99_us: d.p99,
-                work_p50_us: to.and_then(|t| work.get(&(t as u32)).copied()),
-            }
-        })
-        .collect();
+    let processes = process_resources(cpu_start, cpu_end);
+    let segments = segments(&seg, &work);
     let expected = (frames.saturating_sub(1)) as f64 / o.fps;
     let actual = first_capture.map_or(0.0, |f| last_capture.saturating_sub(f) as f64 / 1e9);
     Ok(PipelineResult {
@@ -270,6 +241,50 @@ pub fn pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
         shm_bytes: shm,
         samples_us: lat,
     })
+}
+
+/// Each process's CPU share between the two samples and its memory at the
+/// second.
+fn process_resources(
+    cpu_start: Option<(Instant, Vec<CpuSample>)>,
+    cpu_end: Option<(Instant, Vec<CpuSample>, Vec<NamedResident>)>,
+) -> Vec<ProcessResources> {
+    let mut processes = Vec::new();
+    if let (Some((ta, a)), Some((tb, b, rss))) = (cpu_start, cpu_end) {
+        let wall = (tb - ta).as_secs_f64().max(1e-3);
+        for (name, pid, cb) in &b {
+            let ca = a
+                .iter()
+                .find(|(_, p, _)| p == pid)
+                .map_or(*cb, |(_, _, c)| *c);
+            processes.push(ProcessResources {
+                name: name.clone(),
+                cpu_percent: 100.0 * (cb - ca) / wall,
+                resident: rss
+                    .iter()
+                    .find(|(n, _)| n == name)
+                    .map_or_else(Resident::default, |(_, r)| *r),
+            });
+        }
+    }
+    processes
+}
+
+/// The per-segment latency distributions with each stage's work time.
+fn segments(seg: &[Vec<f64>], work: &BTreeMap<u32, f64>) -> Vec<Segment> {
+    SEGMENTS
+        .iter()
+        .zip(seg)
+        .map(|((name, _, to), v)| {
+            let d = Distribution::of(v);
+            Segment {
+                name: (*name).to_owned(),
+                p50_us: d.p50,
+                p99_us: d.p99,
+                work_p50_us: to.and_then(|t| work.get(&(t as u32)).copied()),
+            }
+        })
+        .collect()
 }
 
 /// (process name, pid, CPU seconds so far).

@@ -15,20 +15,13 @@
 //! assert_eq!(Stage::Raycast.name(), "raycast");
 //! ```
 //!
-//! Opening a service goes through [`open`], which checks the layout version:
-//!
-//! ```no_run
-//! use hde_shm_types::{open, ActorPose, ServiceNames};
-//! use iceoryx2::prelude::*;
-//!
-//! let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
-//! let names = ServiceNames::new("hde").unwrap();
-//! let service = open::pubsub::<ActorPose>(&node, &names.actor_pose(), &open::ACTOR_POSE).unwrap();
-//! let subscriber = service.subscriber_builder().create().unwrap();
-//! # let _ = subscriber;
-//! ```
+//! With the `iceoryx2` feature (on by default) the payloads are iceoryx2
+//! zero-copy types, and opening a service goes through `open`, which checks
+//! the layout version. Crates that only compute on the payloads (the vision
+//! kernels, the trainer) use the types without it, and without iceoryx2.
 
 pub mod names;
+#[cfg(feature = "iceoryx2")]
 pub mod open;
 mod payloads;
 mod stats;

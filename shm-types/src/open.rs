@@ -3,6 +3,17 @@
 //! Every process that opens a service (stages, clients, tools) must request
 //! the same [`ServiceSpec`], or iceoryx2 refuses the second opener. The specs
 //! live here, next to the payloads, so there is one source of truth.
+//!
+//! ```no_run
+//! use hde_shm_types::{open, ActorPose, ServiceNames};
+//! use iceoryx2::prelude::*;
+//!
+//! let node = NodeBuilder::new().create::<ipc::Service>().unwrap();
+//! let names = ServiceNames::new("hde").unwrap();
+//! let service = open::pubsub::<ActorPose>(&node, &names.actor_pose(), &open::ACTOR_POSE).unwrap();
+//! let subscriber = service.subscriber_builder().create().unwrap();
+//! # let _ = subscriber;
+//! ```
 
 use core::fmt::Debug;
 

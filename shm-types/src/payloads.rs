@@ -5,15 +5,16 @@
 //! [`LAYOUT_VERSION`](crate::LAYOUT_VERSION) so iceoryx2 itself refuses a
 //! peer of another layout.
 
+#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
 use crate::{Stage, MAX_DETECTIONS, STAGE_COUNT};
 
 /// Provenance and timing of one captured frame, carried by every payload
 /// derived from it.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::FrameMeta@1"))]
 #[repr(C)]
-#[type_name("hde::FrameMeta@1")]
 pub struct FrameMeta {
     /// Per capture source, strictly increasing.
     pub seq: u64,
@@ -50,9 +51,9 @@ pub enum PixelFormat {
 }
 
 /// User header of a `frames` sample; the payload is the `[u8]` pixel slice.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::FrameHeader@1"))]
 #[repr(C)]
-#[type_name("hde::FrameHeader@1")]
 pub struct FrameHeader {
     /// Provenance and timing.
     pub meta: FrameMeta,
@@ -139,9 +140,9 @@ pub enum FrameError {
 }
 
 /// Axis-aligned box in continuous pixel coordinates (pixel k covers [k, k+1)).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::PixelBox@1"))]
 #[repr(C)]
-#[type_name("hde::PixelBox@1")]
 pub struct PixelBox {
     /// Left edge.
     pub x0: f32,
@@ -209,9 +210,9 @@ impl ActorClass {
 }
 
 /// One detected (or tracked) box.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::Detection@1"))]
 #[repr(C)]
-#[type_name("hde::Detection@1")]
 pub struct Detection {
     /// The box.
     pub rect: PixelBox,
@@ -225,9 +226,9 @@ pub struct Detection {
 
 /// Sample of the `detections` service: all boxes of one frame and the one
 /// chosen as the filmed actor.
-#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::Detections@1"))]
 #[repr(C)]
-#[type_name("hde::Detections@1")]
 pub struct Detections {
     /// The frame these boxes belong to (`seq` matches the `frames` sample).
     pub meta: FrameMeta,
@@ -309,9 +310,9 @@ pub enum ActorError {
 
 /// Pinhole intrinsics with OpenCV's radial-tangential distortion
 /// (k1, k2, p1, p2, k3).
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::Intrinsics@1"))]
 #[repr(C)]
-#[type_name("hde::Intrinsics@1")]
 pub struct Intrinsics {
     /// Focal length in pixels, x.
     pub fx: f64,
@@ -330,9 +331,9 @@ pub struct Intrinsics {
 }
 
 /// Sample of the `camera_pose` service.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::CameraPose@1"))]
 #[repr(C)]
-#[type_name("hde::CameraPose@1")]
 pub struct CameraPose {
     /// `capture_ns` is the instant the pose refers to; `seq` the frame it
     /// was sampled for (or 0 when it comes from a flight stack).
@@ -348,9 +349,9 @@ pub struct CameraPose {
 
 /// User header of a `crops` sample; the payload is the `[f32]` tensor
 /// `[3, 192, 192]`, RGB, `(v − 127.5) / 127.5`.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::CropHeader@1"))]
 #[repr(C)]
-#[type_name("hde::CropHeader@1")]
 pub struct CropHeader {
     /// Provenance and timing.
     pub meta: FrameMeta,
@@ -373,9 +374,9 @@ pub struct CropHeader {
 }
 
 /// Sample of the `headings` service.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::Heading@1"))]
 #[repr(C)]
-#[type_name("hde::Heading@1")]
 pub struct Heading {
     /// Provenance and timing.
     pub meta: FrameMeta,
@@ -420,9 +421,9 @@ pub mod pose_status {
 }
 
 /// Sample of the `actor_pose` service: what the planner consumes.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::ActorPose@1"))]
 #[repr(C)]
-#[type_name("hde::ActorPose@1")]
 pub struct ActorPose {
     /// Provenance and timing (`done_ns[Raycast]` = publish time).
     pub meta: FrameMeta,
@@ -461,9 +462,9 @@ impl ActorPose {
 
 /// Sample of the `ground_truth` service (synthetic sources only): the exact
 /// state of the filmed actor for evaluation.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::GroundTruth@1"))]
 #[repr(C)]
-#[type_name("hde::GroundTruth@1")]
 pub struct GroundTruth {
     /// The frame it belongs to.
     pub meta: FrameMeta,

@@ -2,6 +2,7 @@
 //! lifecycle state and its counters (`docs/architecture.md`, "Processes and
 //! services").
 
+#[cfg(feature = "iceoryx2")]
 use iceoryx2::prelude::ZeroCopySend;
 
 /// The stages of the pipeline, in data-flow order. The discriminant indexes
@@ -90,9 +91,9 @@ impl StageState {
 
 /// Sample of the `stats` service, published by every stage about once a
 /// second and on every state change.
-#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::StageStats@1"))]
 #[repr(C)]
-#[type_name("hde::StageStats@1")]
 pub struct StageStats {
     /// A [`Stage`] discriminant.
     pub stage: u32,

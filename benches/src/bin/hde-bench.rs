@@ -75,7 +75,41 @@ fn main() -> Result<()> {
     );
     let tag = format!("hdebench{}", std::process::id());
 
-    // 1. Transport.
+    let transport = measure_transport(&cli, &tag)?;
+    let infer = measure_inference(&cli, &ort, &model)?;
+    let runs = Runs {
+        cli: &cli,
+        hde: &hde,
+        ort: &ort,
+        model: &model,
+        tag: &tag,
+    };
+    let mut failures = Vec::new();
+    let (pipeline, mono) = runs.end_to_end(&mut failures)?;
+    let search = runs.rate_search();
+
+    let results = Results {
+        machine,
+        date: measure::utc_date(),
+        transport,
+        inference: infer,
+        pipeline,
+        monolithic: mono,
+        rate_search: search,
+        kernels: report::criterion_medians(&cli.criterion),
+    };
+    write(&cli.out, &results, &failures)?;
+    for h in report::headline(&results) {
+        println!("{h}");
+    }
+    if !failures.is_empty() {
+        bail!("some steps failed: {}", failures.join("; "));
+    }
+    Ok(())
+}
+
+/// Step 1, transport: one frame hop, each transport at full rate and at 30 Hz.
+fn measure_transport(cli: &Cli, tag: &str) -> Result<Vec<transport::HopResult>> {
     let mut transport = Vec::new();
     for (label, size) in [("720p", (1280, 720)), ("1080p", (1920, 1080))] {
         for (period, hops) in [
@@ -110,12 +144,15 @@ fn main() -> Result<()> {
             }
         }
     }
+    Ok(transport)
+}
 
-    // 2. Inference.
+/// Step 2, inference: each model on one and two threads.
+fn measure_inference(cli: &Cli, ort: &Path, model: &Path) -> Result<Vec<inference::InferResult>> {
     let mut infer = Vec::new();
-    for m in std::iter::once(&model).chain(&cli.extra_models) {
+    for m in std::iter::once(model).chain(cli.extra_models.iter().map(PathBuf::as_path)) {
         for threads in [1, 2] {
-            let r = inference::measure(&ort, m, threads, 300, 30)
+            let r = inference::measure(ort, m, threads, 300, 30)
                 .with_context(|| format!("inference {}", m.display()))?;
             eprintln!(
                 "inference {} x{threads}: p50 {:.0} µs",
@@ -124,94 +161,103 @@ fn main() -> Result<()> {
             infer.push(r);
         }
     }
+    Ok(infer)
+}
 
-    // 3. End to end at fixed rates, each with its monolithic baseline.
-    let opts = |fps: f64, seconds: f64, k: usize| E2eOptions {
-        hde: hde.clone(),
-        fps,
-        seconds,
-        warmup_s: (seconds * 0.1).clamp(1.0, 5.0),
-        prerender: cli.prerender,
-        prefix: format!("{tag}e{k}"),
-        model: Some(model.clone()),
-        ort: Some(ort.clone()),
-    };
-    let mut pipeline = Vec::new();
-    let mut mono = Vec::new();
-    let mut failures = Vec::new();
-    for (k, fps) in [30.0, 60.0].into_iter().enumerate() {
-        let o = opts(fps, cli.seconds, k);
-        match e2e::pipeline(&o) {
-            Ok(p) => {
-                eprintln!(
-                    "pipeline {fps} fps: {} frames, {} missing, p50 {:.0} µs p99 {:.0} µs",
-                    p.frames, p.missing, p.latency_us.p50, p.latency_us.p99
-                );
-                pipeline.push(p);
-            }
-            Err(e) if cli.keep_going => failures.push(format!("pipeline {fps} fps: {e}")),
-            Err(e) => return Err(e).context(format!("pipeline at {fps} fps")),
-        }
-        let b = opts(fps, cli.baseline_seconds.min(cli.seconds), k);
-        let m = e2e::monolithic(&b, &ort, &model)
-            .with_context(|| format!("monolithic at {fps} fps"))?;
-        eprintln!(
-            "monolithic {fps} fps: p50 {:.0} µs p99 {:.0} µs",
-            m.latency_us.p50, m.latency_us.p99
-        );
-        mono.push(m);
-    }
+/// What the end-to-end runs share.
+struct Runs<'a> {
+    cli: &'a Cli,
+    hde: &'a Path,
+    ort: &'a Path,
+    model: &'a Path,
+    tag: &'a str,
+}
 
-    // 4. Highest sustainable rate.
-    let mut search = Vec::new();
-    for (k, &fps) in cli.search.iter().enumerate() {
-        let o = opts(fps, cli.search_seconds, 10 + k);
-        let ok = match e2e::pipeline(&o) {
-            Ok(p) => {
-                let ok = p.missing == 0
-                    && p.dropped == 0
-                    && p.frames > 0
-                    && p.pace < 1.05
-                    && p.latency_us.p99 < 3.0 * 1e6 / fps;
-                eprintln!(
-                    "search {fps} fps: missing {} dropped {} pace {:.3} p99 {:.0} µs → {}",
-                    p.missing,
-                    p.dropped,
-                    p.pace,
-                    p.latency_us.p99,
-                    if ok { "sustained" } else { "not sustained" }
-                );
-                ok
-            }
-            Err(e) => {
-                eprintln!("search {fps} fps: {e}");
-                false
-            }
-        };
-        search.push((fps, ok));
-        if !ok {
-            break;
+impl Runs<'_> {
+    /// A run of `seconds` at `fps`, the `k`-th of this benchmark.
+    fn opts(&self, fps: f64, seconds: f64, k: usize) -> E2eOptions {
+        E2eOptions {
+            hde: self.hde.to_owned(),
+            fps,
+            seconds,
+            warmup_s: (seconds * 0.1).clamp(1.0, 5.0),
+            prerender: self.cli.prerender,
+            prefix: format!("{}e{k}", self.tag),
+            model: Some(self.model.to_owned()),
+            ort: Some(self.ort.to_owned()),
         }
     }
 
-    let results = Results {
-        machine,
-        date: measure::utc_date(),
-        transport,
-        inference: infer,
-        pipeline,
-        monolithic: mono,
-        rate_search: search,
-        kernels: report::criterion_medians(&cli.criterion),
-    };
-    write(&cli.out, &results, &failures)?;
-    for h in report::headline(&results) {
-        println!("{h}");
+    /// Step 3, end to end at fixed rates, each with its monolithic baseline;
+    /// with `--keep-going` a failed pipeline run is noted in `failures`.
+    fn end_to_end(
+        &self,
+        failures: &mut Vec<String>,
+    ) -> Result<(Vec<e2e::PipelineResult>, Vec<e2e::MonoResult>)> {
+        let cli = self.cli;
+        let mut pipeline = Vec::new();
+        let mut mono = Vec::new();
+        for (k, fps) in [30.0, 60.0].into_iter().enumerate() {
+            let o = self.opts(fps, cli.seconds, k);
+            match e2e::pipeline(&o) {
+                Ok(p) => {
+                    eprintln!(
+                        "pipeline {fps} fps: {} frames, {} missing, p50 {:.0} µs p99 {:.0} µs",
+                        p.frames, p.missing, p.latency_us.p50, p.latency_us.p99
+                    );
+                    pipeline.push(p);
+                }
+                Err(e) if cli.keep_going => failures.push(format!("pipeline {fps} fps: {e}")),
+                Err(e) => return Err(e).context(format!("pipeline at {fps} fps")),
+            }
+            let b = self.opts(fps, cli.baseline_seconds.min(cli.seconds), k);
+            let m = e2e::monolithic(&b, self.ort, self.model)
+                .with_context(|| format!("monolithic at {fps} fps"))?;
+            eprintln!(
+                "monolithic {fps} fps: p50 {:.0} µs p99 {:.0} µs",
+                m.latency_us.p50, m.latency_us.p99
+            );
+            mono.push(m);
+        }
+        Ok((pipeline, mono))
     }
-    if !failures.is_empty() {
-        bail!("some steps failed: {}", failures.join("; "));
+
+    /// Step 4, the highest sustainable rate: short runs up the `--search` rates
+    /// until one is not sustained.
+    fn rate_search(&self) -> Vec<(f64, bool)> {
+        let cli = self.cli;
+        let mut search = Vec::new();
+        for (k, &fps) in cli.search.iter().enumerate() {
+            let o = self.opts(fps, cli.search_seconds, 10 + k);
+            let ok = match e2e::pipeline(&o) {
+                Ok(p) => {
+                    let ok = p.missing == 0
+                        && p.dropped == 0
+                        && p.frames > 0
+                        && p.pace < 1.05
+                        && p.latency_us.p99 < 3.0 * 1e6 / fps;
+                    eprintln!(
+                        "search {fps} fps: missing {} dropped {} pace {:.3} p99 {:.0} µs → {}",
+                        p.missing,
+                        p.dropped,
+                        p.pace,
+                        p.latency_us.p99,
+                        if ok { "sustained" } else { "not sustained" }
+                    );
+                    ok
+                }
+                Err(e) => {
+                    eprintln!("search {fps} fps: {e}");
+                    false
+                }
+            };
+            search.push((fps, ok));
+            if !ok {
+                break;
+            }
+        }
+        search
     }
-    Ok(())
 }
 
 fn write(out: &Path, r: &Results, failures: &[String]) -> Result<()> {

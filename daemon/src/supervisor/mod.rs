@@ -17,19 +17,20 @@ mod book;
 mod children;
 mod cleanup;
 mod health;
+mod wake;
 
 use std::path::PathBuf;
 use std::process::Child;
 use std::time::{Duration, Instant};
 
 use hde_config::Config;
-use hde_shm_types::{open, NameError};
-use hde_shm_types::{ActorPose, GroundTruth, ServiceNames, Stage, StageState, StageStats};
+use hde_shm_types::NameError;
+use hde_shm_types::{Stage, StageState};
 use iceoryx2::prelude::*;
 use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetCreateError, WaitSetRunError};
 use tracing::{error, info, warn};
 
-use crate::ipc::{self, Input, Svc};
+use crate::ipc::{self, Svc};
 pub use crate::launch::start_order;
 use crate::notify::Notifier;
 use crate::quantile::quantile_of;
@@ -41,6 +42,7 @@ use children::{
 };
 pub use cleanup::{clean_dead_nodes, remaining_services};
 use health::{Health, StageView};
+use wake::{Ports, Wakeups, Woke};
 
 /// Supervisor tick: reaping, restarts, health, watchdog. It bounds how late
 /// a dead stage is noticed and restarted, so it is part of every crash's
@@ -165,69 +167,12 @@ pub fn run(opts: &RunOptions) -> Result<Summary, SupervisorError> {
     Ok(summary)
 }
 
-/// The supervisor's subscriptions.
-struct Ports {
-    _node: Node<Svc>,
-    stats: Input<StageStats, ()>,
-    poses: Input<ActorPose, ()>,
-    truth: Input<GroundTruth, ()>,
-}
-
-impl Ports {
-    /// Opens the supervisor's node and subscriptions.
-    fn open(cfg: &Config) -> Result<Ports, SupervisorError> {
-        let node = ipc::node(cfg, "supervisor")?;
-        let names = ServiceNames::new(&cfg.instance.prefix)?;
-        Ok(Ports {
-            stats: ipc::input(&node, &names.stats(), &open::STATS)?,
-            poses: ipc::input(&node, &names.actor_pose(), &open::ACTOR_POSE)?,
-            truth: ipc::input(&node, &names.ground_truth(), &open::GROUND_TRUTH)?,
-            _node: node,
-        })
-    }
-}
-
-/// What can wake the supervisor.
-struct Wakeups<'ws, 'p> {
-    stats: WaitSetGuard<'ws, 'p, Svc>,
-    poses: WaitSetGuard<'ws, 'p, Svc>,
-    truth: WaitSetGuard<'ws, 'p, Svc>,
-    tick: WaitSetGuard<'ws, 'static, Svc>,
-}
-
-impl<'ws, 'p> Wakeups<'ws, 'p> {
-    fn attach(ws: &'ws WaitSet<Svc>, ports: &'p Ports) -> Result<Self, SupervisorError> {
-        let err = |what| move |source| SupervisorError::WaitSetAttach { what, source };
-        Ok(Wakeups {
-            stats: ws
-                .attach_notification(&ports.stats.listener)
-                .map_err(err("the stats listener"))?,
-            poses: ws
-                .attach_notification(&ports.poses.listener)
-                .map_err(err("the actor_pose listener"))?,
-            truth: ws
-                .attach_notification(&ports.truth.listener)
-                .map_err(err("the ground_truth listener"))?,
-            tick: ws.attach_interval(TICK).map_err(err("the tick"))?,
-        })
-    }
-}
-
 /// How start-up ended.
 enum Started {
     /// Every stage reports `Running`.
     All,
     /// SIGINT/SIGTERM during start-up; what had started is stopped.
     Interrupted,
-}
-
-/// What woke one wait.
-#[derive(Default)]
-struct Woke {
-    stats: bool,
-    poses: bool,
-    truth: bool,
-    tick: bool,
 }
 
 /// Poses and latencies since the last live line.
