@@ -7,10 +7,10 @@
 
 use std::mem::MaybeUninit;
 
-use hde_vision::crop::{check_box, crop_into, BoxLimits, FrameView};
 use hde_shm_types::{
     Detection, Detections, FrameHeader, PixelBox, CROP_TENSOR_LEN, MAX_DETECTIONS,
 };
+use hde_vision::crop::{check_box, crop_into, BoxLimits, FrameView};
 use libfuzzer_sys::arbitrary::{Result, Unstructured};
 use libfuzzer_sys::fuzz_target;
 

@@ -5,9 +5,9 @@
 //! or a flagged one with NaN numbers, never a wrong number marked valid.
 #![no_main]
 
+use hde_shm_types::{pose_status, CameraPose, Heading, Intrinsics, PixelBox};
 use hde_vision::geometry::CameraModel;
 use hde_vision::raycast;
-use hde_shm_types::{pose_status, CameraPose, Heading, Intrinsics, PixelBox};
 use libfuzzer_sys::arbitrary::{Result, Unstructured};
 use libfuzzer_sys::fuzz_target;
 use nalgebra::Matrix3;

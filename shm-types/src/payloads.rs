@@ -13,7 +13,11 @@ use crate::{Stage, MAX_DETECTIONS, STAGE_COUNT};
 /// Provenance and timing of one captured frame, carried by every payload
 /// derived from it.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::FrameMeta@1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hde::FrameMeta@1")
+)]
 #[repr(C)]
 pub struct FrameMeta {
     /// Per capture source, strictly increasing.
@@ -52,7 +56,11 @@ pub enum PixelFormat {
 
 /// User header of a `frames` sample; the payload is the `[u8]` pixel slice.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::FrameHeader@1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hde::FrameHeader@1")
+)]
 #[repr(C)]
 pub struct FrameHeader {
     /// Provenance and timing.
@@ -141,7 +149,11 @@ pub enum FrameError {
 
 /// Axis-aligned box in continuous pixel coordinates (pixel k covers [k, k+1)).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::PixelBox@1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hde::PixelBox@1")
+)]
 #[repr(C)]
 pub struct PixelBox {
     /// Left edge.
@@ -211,7 +223,11 @@ impl ActorClass {
 
 /// One detected (or tracked) box.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::Detection@1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hde::Detection@1")
+)]
 #[repr(C)]
 pub struct Detection {
     /// The box.
@@ -227,7 +243,11 @@ pub struct Detection {
 /// Sample of the `detections` service: all boxes of one frame and the one
 /// chosen as the filmed actor.
 #[derive(Debug, Clone, Copy, PartialEq)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::Detections@1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hde::Detections@1")
+)]
 #[repr(C)]
 pub struct Detections {
     /// The frame these boxes belong to (`seq` matches the `frames` sample).
@@ -311,7 +331,11 @@ pub enum ActorError {
 /// Pinhole intrinsics with OpenCV's radial-tangential distortion
 /// (k1, k2, p1, p2, k3).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::Intrinsics@1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hde::Intrinsics@1")
+)]
 #[repr(C)]
 pub struct Intrinsics {
     /// Focal length in pixels, x.
@@ -332,7 +356,11 @@ pub struct Intrinsics {
 
 /// Sample of the `camera_pose` service.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::CameraPose@1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hde::CameraPose@1")
+)]
 #[repr(C)]
 pub struct CameraPose {
     /// `capture_ns` is the instant the pose refers to; `seq` the frame it
@@ -350,7 +378,11 @@ pub struct CameraPose {
 /// User header of a `crops` sample; the payload is the `[f32]` tensor
 /// `[3, 192, 192]`, RGB, `(v − 127.5) / 127.5`.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::CropHeader@1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hde::CropHeader@1")
+)]
 #[repr(C)]
 pub struct CropHeader {
     /// Provenance and timing.
@@ -375,7 +407,11 @@ pub struct CropHeader {
 
 /// Sample of the `headings` service.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::Heading@1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hde::Heading@1")
+)]
 #[repr(C)]
 pub struct Heading {
     /// Provenance and timing.
@@ -422,7 +458,11 @@ pub mod pose_status {
 
 /// Sample of the `actor_pose` service: what the planner consumes.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::ActorPose@1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hde::ActorPose@1")
+)]
 #[repr(C)]
 pub struct ActorPose {
     /// Provenance and timing (`done_ns[Raycast]` = publish time).
@@ -463,7 +503,11 @@ impl ActorPose {
 /// Sample of the `ground_truth` service (synthetic sources only): the exact
 /// state of the filmed actor for evaluation.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::GroundTruth@1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hde::GroundTruth@1")
+)]
 #[repr(C)]
 pub struct GroundTruth {
     /// The frame it belongs to.

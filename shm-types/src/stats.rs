@@ -92,7 +92,11 @@ impl StageState {
 /// Sample of the `stats` service, published by every stage about once a
 /// second and on every state change.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
-#[cfg_attr(feature = "iceoryx2", derive(ZeroCopySend), type_name("hde::StageStats@1"))]
+#[cfg_attr(
+    feature = "iceoryx2",
+    derive(ZeroCopySend),
+    type_name("hde::StageStats@1")
+)]
 #[repr(C)]
 pub struct StageStats {
     /// A [`Stage`] discriminant.
