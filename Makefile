@@ -117,7 +117,7 @@ lint: $(CARGO_DENY)
 	$(CARGO) clippy --release --workspace --all-targets -- -D warnings
 	$(CARGO) fmt --manifest-path fuzz/Cargo.toml -- --check
 	$(CARGO) clippy --release --manifest-path fuzz/Cargo.toml --target-dir target -- -D warnings
-	$(CARGO_DENY) check licenses bans sources
+	$(CARGO_DENY) check --hide-inclusion-graph licenses bans sources
 	$(PYTHON) tools/code-size.py --check
 
 clean:

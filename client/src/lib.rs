@@ -46,16 +46,39 @@ pub enum ClientError {
     #[error(transparent)]
     Open(#[from] OpenError),
     /// iceoryx2 refused to create a node or port.
-    #[error("cannot create {what}: {reason}")]
+    #[error("cannot create the {what} of {service:?}")]
     Port {
         /// "node", "subscriber" or "listener".
         what: &'static str,
+        /// The service (or, for the node, the iceoryx2 domain's prefix).
+        service: String,
         /// iceoryx2's error.
-        reason: String,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
     /// Receiving failed.
-    #[error("cannot receive poses: {0}")]
-    Receive(String),
+    #[error("cannot receive from {service:?}")]
+    Receive {
+        /// The service.
+        service: String,
+        /// iceoryx2's error.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync + 'static>,
+    },
+}
+
+impl ClientError {
+    fn port(
+        what: &'static str,
+        service: &str,
+        e: impl std::error::Error + Send + Sync + 'static,
+    ) -> ClientError {
+        ClientError::Port {
+            what,
+            service: service.to_owned(),
+            source: Box::new(e),
+        }
+    }
 }
 
 /// Builder of a [`PoseSubscriber`].
@@ -105,26 +128,17 @@ impl PoseSubscriberBuilder {
         let node = NodeBuilder::new()
             .config(&iox)
             .create::<ipc::Service>()
-            .map_err(|e| ClientError::Port {
-                what: "node",
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(|e| ClientError::port("node", &self.iceoryx2_prefix, e))?;
         let name = names.actor_pose();
         let service = open::pubsub::<ActorPose>(&node, &name, &open::ACTOR_POSE)?;
         let subscriber = service
             .subscriber_builder()
             .create()
-            .map_err(|e| ClientError::Port {
-                what: "subscriber",
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(|e| ClientError::port("subscriber", &name, e))?;
         let listener = open::event(&node, &name, &open::ACTOR_POSE)?
             .listener_builder()
             .create()
-            .map_err(|e| ClientError::Port {
-                what: "listener",
-                reason: format!("{e:?}"),
-            })?;
+            .map_err(|e| ClientError::port("listener", &name, e))?;
         Ok(PoseSubscriber {
             subscriber,
             listener,
@@ -174,6 +188,13 @@ pub struct PoseSubscriber {
 }
 
 impl PoseSubscriber {
+    fn receive_err(&self, e: impl std::error::Error + Send + Sync + 'static) -> ClientError {
+        ClientError::Receive {
+            service: self.service.name().to_string(),
+            source: Box::new(e),
+        }
+    }
+
     /// A builder with the defaults (prefix `hde`, stale after 200 ms).
     pub fn builder() -> PoseSubscriberBuilder {
         PoseSubscriberBuilder::default()
@@ -199,7 +220,7 @@ impl PoseSubscriber {
         let Some(s) = self
             .subscriber
             .receive()
-            .map_err(|e| ClientError::Receive(format!("{e:?}")))?
+            .map_err(|e| self.receive_err(e))?
         else {
             return Ok(None);
         };
@@ -231,7 +252,7 @@ impl PoseSubscriber {
             // A sleep a signal cut short is no error: look again and sleep
             // for what is left.
             open::wait_for_events(&self.listener, Duration::from_nanos(deadline - now))
-                .map_err(|e| ClientError::Receive(format!("{e:?}")))?;
+                .map_err(|e| self.receive_err(e))?;
         }
     }
 
