@@ -1,6 +1,6 @@
 //! The hde perception daemon as a library: capture sources, the stage
 //! processes, the supervisor, and the tools around them (status, summary,
-//! annotation, service-manager notification). The `hde` binary is a thin CLI over it.
+//! annotation, track recording, service-manager notification). The `hde` binary is a thin CLI over it.
 //!
 //! Data flow (each box its own process, each arrow an iceoryx2 service):
 //!
@@ -22,6 +22,7 @@ pub mod launch;
 pub mod notify;
 pub mod procfs;
 pub mod quantile;
+pub mod record;
 pub mod signals;
 pub mod source;
 pub mod stages;

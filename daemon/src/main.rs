@@ -41,6 +41,10 @@ enum Command {
     /// `hde run --annotate DIR` starts beside the stages).
     #[command(hide = true)]
     Annotate(AnnotateArgs),
+    /// Record the tracked actors of a running pipeline as training data
+    /// (what `hde run --record-tracks DIR` starts beside the stages).
+    #[command(hide = true)]
+    Record(RecordArgs),
     /// Configuration tools.
     Config {
         #[command(subcommand)]
@@ -101,6 +105,16 @@ struct RunArgs {
     /// actor's path on the ground) as PNG files into this folder.
     #[arg(long, value_name = "DIR")]
     annotate: Option<PathBuf>,
+    /// Record every tracked actor into this folder as training data: per
+    /// track a sequence of the exact crops infer gets (crops/*.png), the
+    /// pose teacher's context crops (context/*.png), an unlabelled
+    /// index.csv for hde-train and tracks.csv (time, box, image motion,
+    /// ground pose). A later run into the same folder adds sequences.
+    #[arg(long, value_name = "DIR")]
+    record_tracks: Option<PathBuf>,
+    /// Stop recording (not the run) once this many MB were written.
+    #[arg(long, value_name = "MB", requires = "record_tracks", default_value_t = hde_daemon::record::DEFAULT_MAX_MB)]
+    record_max_mb: u64,
     /// Stop after this many captured frames and print the summary JSON.
     #[arg(long)]
     frames: Option<u64>,
@@ -151,6 +165,17 @@ struct TopArgs {
 struct AnnotateArgs {
     /// Folder for `frame-<seq>.png`.
     dir: PathBuf,
+    #[command(flatten)]
+    instance: InstanceArgs,
+}
+
+#[derive(Args)]
+struct RecordArgs {
+    /// The recording folder (created if missing).
+    dir: PathBuf,
+    /// Stop recording once this many MB were written this session.
+    #[arg(long, value_name = "MB", default_value_t = hde_daemon::record::DEFAULT_MAX_MB)]
+    max_mb: u64,
     #[command(flatten)]
     instance: InstanceArgs,
 }
@@ -319,6 +344,11 @@ fn run(args: RunArgs) -> Result<()> {
         std::fs::create_dir_all(dir)
             .with_context(|| format!("cannot create the --annotate folder {}", dir.display()))?;
     }
+    if let Some(dir) = &args.record_tracks {
+        std::fs::create_dir_all(dir).with_context(|| {
+            format!("cannot create the --record-tracks folder {}", dir.display())
+        })?;
+    }
     let exe = std::env::current_exe().context("cannot find the hde executable")?;
     let summary = supervisor::run(&RunOptions {
         config: cfg,
@@ -326,6 +356,7 @@ fn run(args: RunArgs) -> Result<()> {
         infer_args,
         detect_args,
         annotate: args.annotate.clone(),
+        record: args.record_tracks.clone().map(|d| (d, args.record_max_mb)),
         live: !args.quiet,
     })?;
     // A reader that went away (a closed pipe) must not turn a clean stop
@@ -468,6 +499,18 @@ fn main() -> ExitCode {
             hde_daemon::signals::block_termination();
             load_config(&a.instance).and_then(|cfg| {
                 hde_daemon::annotate::run(&cfg, &a.dir)
+                    .map(|_| ())
+                    .map_err(Into::into)
+            })
+        }
+        Command::Record(a) => {
+            hde_daemon::signals::block_termination();
+            load_config(&a.instance).and_then(|cfg| {
+                let opts = hde_daemon::record::RecordOptions {
+                    dir: a.dir,
+                    max_bytes: a.max_mb.saturating_mul(1 << 20),
+                };
+                hde_daemon::record::run(&cfg, &opts)
                     .map(|_| ())
                     .map_err(Into::into)
             })

@@ -183,15 +183,11 @@ impl Default for SyntheticSpec {
     }
 }
 
-/// Converts a normalised NCHW tensor to HWC RGB8.
+/// Converts a normalised NCHW tensor to HWC RGB8 (the quantisation
+/// `hde_vision::crop::tensor_to_rgb8` defines, shared with `hde record`).
 fn to_pixels(t: &[f32]) -> Vec<u8> {
-    let plane = CROP_SIZE * CROP_SIZE;
-    let mut out = vec![0u8; CROP_BYTES];
-    for i in 0..plane {
-        for c in 0..3 {
-            out[i * 3 + c] = (t[c * plane + i] * 127.5 + 127.5).round().clamp(0.0, 255.0) as u8;
-        }
-    }
+    let mut out = Vec::with_capacity(CROP_BYTES);
+    hde_vision::crop::tensor_to_rgb8(t, &mut out);
     out
 }
 

@@ -300,6 +300,26 @@ pub fn crop_into(
     Ok(g)
 }
 
+/// The crop tensor (normalised NCHW, as [`crop_into`] writes it) as HWC
+/// RGB8: `(t · 127.5 + 127.5).round().clamp(0, 255)` per element, the
+/// quantisation of the trainer's PNG crops and of recorded tracks; reading
+/// it back as `v / 127.5 − 1` gives the tensor within `0.5 / 127.5`.
+/// `t` must hold at least [`CROP_TENSOR_LEN`] values; `out` is resized to
+/// `3 · 192²` bytes.
+pub fn tensor_to_rgb8(t: &[f32], out: &mut Vec<u8>) {
+    let plane = CROP_SIZE * CROP_SIZE;
+    out.clear();
+    out.resize(plane * 3, 0);
+    for c in 0..3 {
+        let Some(src) = t.get(c * plane..(c + 1) * plane) else {
+            return;
+        };
+        for (i, v) in src.iter().enumerate() {
+            out[i * 3 + c] = (v * 127.5 + 127.5).round().clamp(0.0, 255.0) as u8;
+        }
+    }
+}
+
 /// Convenience for tests and tools: crops into a new vector.
 pub fn crop_to_vec(
     frame: &FrameView<'_>,
@@ -533,5 +553,23 @@ mod tests {
                 prop_assert_eq!(at(&t, 2, i, j), 0.0);
             }
         }
+    }
+
+    #[test]
+    fn the_tensor_quantises_to_rgb8_and_back_within_half_a_level() {
+        let mut t = vec![0.0f32; CROP_TENSOR_LEN];
+        let plane = CROP_SIZE * CROP_SIZE;
+        t[0] = -1.0; // R of pixel 0
+        t[plane] = 1.0; // G of pixel 0
+        t[2 * plane] = 3.0; // B of pixel 0: clamped
+        t[1] = 0.1;
+        let mut px = Vec::new();
+        tensor_to_rgb8(&t, &mut px);
+        assert_eq!(px.len(), plane * 3);
+        assert_eq!(&px[..3], &[0, 255, 255]);
+        assert_eq!(px[3], (0.1f32 * 127.5 + 127.5).round() as u8);
+        assert_eq!(px[4], 128, "0 is mid-grey 127.5, rounded up");
+        let back = px[3] as f32 / 127.5 - 1.0;
+        assert!((back - 0.1).abs() <= 0.5 / 127.5 + 1e-6);
     }
 }

@@ -5,6 +5,8 @@
 //!
 //! * [`crop`]: the box → grey-padded 192 × 192 square → NCHW tensor kernel
 //!   (the model contract's input; `docs/architecture.md`, "The crop").
+//! * [`context`]: the pose teacher's context crop (1.25 × the box height
+//!   with the frame around it, 256 × 256), for labelling recorded tracks.
 //! * [`geometry`]: the camera model, ray-casting a pixel onto the ground and
 //!   θ_image → θ_world (`docs/architecture.md`, "Angles").
 //! * [`raycast`]: a heading and a camera pose → the `ActorPose` the planner
@@ -25,6 +27,7 @@
 //! assert_eq!(square.side, 40.0);
 //! ```
 
+pub mod context;
 pub mod crop;
 pub mod detection;
 pub mod geometry;

@@ -96,7 +96,7 @@ impl StageProcess {
     }
 }
 
-/// Starts `hde stage <name>` and `hde annotate` with the launch contract
+/// Starts `hde stage <name>`, `hde annotate` and `hde record` with the launch contract
 /// (`crate::launch`): the config, the restart count and, for a restarted
 /// capture, the timeline's epoch.
 pub(crate) struct Launcher {
@@ -164,6 +164,29 @@ impl Launcher {
             what: "hde annotate".to_owned(),
             source,
         })
+    }
+
+    /// Starts `hde record DIR --max-mb N`.
+    pub(crate) fn spawn_recorder(
+        &self,
+        dir: &std::path::Path,
+        max_mb: u64,
+    ) -> Result<Child, SupervisorError> {
+        self.record_command(dir, max_mb)
+            .spawn()
+            .map_err(|source| SupervisorError::Spawn {
+                what: "hde record".to_owned(),
+                source,
+            })
+    }
+
+    fn record_command(&self, dir: &std::path::Path, max_mb: u64) -> Command {
+        let mut cmd = self.command();
+        cmd.arg("record")
+            .arg(dir)
+            .arg("--max-mb")
+            .arg(max_mb.to_string());
+        cmd
     }
 
     fn command(&self) -> Command {
@@ -323,6 +346,10 @@ mod tests {
         for v in crate::notify::ENV_VARS {
             assert_eq!(env(&capture, v), Some(None), "{v} is removed");
         }
+        let record = l.record_command(std::path::Path::new("runs/rec"), 64);
+        assert_eq!(args(&record), ["record", "runs/rec", "--max-mb", "64"]);
+        assert_eq!(env(&record, CONFIG_ENV), Some(Some("[source]\n".into())));
+        assert_eq!(env(&record, EPOCH_ENV), Some(None));
     }
 
     #[test]

@@ -52,8 +52,9 @@ const TICK: Duration = Duration::from_millis(20);
 /// How long a stop may take to turn the frames already captured into poses.
 const STOP_DRAIN: Duration = Duration::from_secs(2);
 
-/// How long the annotator gets to draw what it holds when the run ends.
-const ANNOTATOR_STOP: Duration = Duration::from_secs(10);
+/// How long the helpers get when the run ends: the annotator to draw what
+/// it holds, the recorder to write what it queued.
+const HELPER_STOP: Duration = Duration::from_secs(10);
 
 /// The supervisor could not run.
 #[derive(Debug, thiserror::Error)]
@@ -120,6 +121,9 @@ pub struct RunOptions {
     /// Write annotated frames into this folder (`hde annotate`, a helper
     /// process that is not restarted).
     pub annotate: Option<PathBuf>,
+    /// Record tracks into this folder, at most this many MB (`hde record`,
+    /// a helper process like the annotator).
+    pub record: Option<(PathBuf, u64)>,
     /// Print the live line (at most once a second).
     pub live: bool,
 }
@@ -150,7 +154,7 @@ pub fn run(opts: &RunOptions) -> Result<Summary, SupervisorError> {
         let wake = Wakeups::attach(&ws, &ports)?;
         // Declared last, dropped first: no child outlives the ports.
         let mut sup = Supervisor::new(opts, &notifier, &ports);
-        sup.start_annotator()?;
+        sup.start_helpers()?;
         match sup.start(&ws)? {
             Started::All => {
                 sup.watch(&ws, &wake)?;
@@ -199,7 +203,9 @@ struct Supervisor<'a> {
     notifier: &'a Notifier,
     ports: &'a Ports,
     launcher: Launcher,
-    annotator: Option<Child>,
+    /// The helpers (`annotate`, `record`): started first, never restarted,
+    /// stopped last.
+    helpers: Vec<(&'static str, Child)>,
     stages: Vec<StageProcess>,
     book: StatsBook,
     rec: Recorder,
@@ -225,7 +231,7 @@ impl<'a> Supervisor<'a> {
                 opts.infer_args.clone(),
                 opts.detect_args.clone(),
             ),
-            annotator: None,
+            helpers: Vec::new(),
             stages: Vec::new(),
             book: StatsBook::default(),
             rec: Recorder::default(),
@@ -254,13 +260,18 @@ impl<'a> Supervisor<'a> {
         Duration::from_millis(self.cfg().supervisor.stop_timeout_ms)
     }
 
-    /// The annotator subscribes before the first frame is captured; it is a
-    /// helper, not a stage: never restarted, stopped last.
-    fn start_annotator(&mut self) -> Result<(), SupervisorError> {
+    /// The annotator and the recorder subscribe before the first frame is
+    /// captured; they are helpers, not stages: never restarted, stopped last.
+    fn start_helpers(&mut self) -> Result<(), SupervisorError> {
         if let Some(dir) = &self.opts.annotate {
             let child = self.launcher.spawn_annotator(dir)?;
             info!(pid = child.id(), dir = %dir.display(), "annotator started");
-            self.annotator = Some(child);
+            self.helpers.push(("annotate", child));
+        }
+        if let Some((dir, max_mb)) = &self.opts.record {
+            let child = self.launcher.spawn_recorder(dir, *max_mb)?;
+            info!(pid = child.id(), dir = %dir.display(), max_mb, "recorder started");
+            self.helpers.push(("record", child));
         }
         Ok(())
     }
@@ -603,7 +614,7 @@ impl<'a> Supervisor<'a> {
         self.rec.summary(0, 0, 0)
     }
 
-    /// Stops the stages, then the annotator, and sums up the run.
+    /// Stops the stages, then the helpers, and sums up the run.
     fn shutdown(&mut self) -> Summary {
         self.notify_stopping(if self.finished_at.is_some() {
             "source finished; stopping"
@@ -611,11 +622,9 @@ impl<'a> Supervisor<'a> {
             "stop requested; stopping"
         });
         self.stop_children();
-        if let Some(a) = self.annotator.take() {
-            // It draws what it still holds, then exits.
-            if !terminate_with_timeout(vec![("annotate", a)], ANNOTATOR_STOP).is_empty() {
-                warn!("the annotator did not stop within {ANNOTATOR_STOP:?} and was killed");
-            }
+        // They draw or write what they still hold, then exit.
+        for name in terminate_with_timeout(std::mem::take(&mut self.helpers), HELPER_STOP) {
+            warn!("the {name} helper did not stop within {HELPER_STOP:?} and was killed");
         }
         // Final stats and poses published while stopping.
         self.drain_stats();
@@ -645,8 +654,9 @@ impl Drop for Supervisor<'_> {
     /// Whatever path ends a run (an error included), no child outlives it.
     fn drop(&mut self) {
         self.stop_children();
-        if let Some(a) = self.annotator.take() {
-            terminate_with_timeout(vec![("annotate", a)], self.stop_timeout());
+        let helpers = std::mem::take(&mut self.helpers);
+        if !helpers.is_empty() {
+            terminate_with_timeout(helpers, self.stop_timeout());
         }
     }
 }
