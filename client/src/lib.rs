@@ -217,11 +217,7 @@ impl PoseSubscriber {
 
     /// Takes the next pose in order, if one is queued.
     fn next(&mut self) -> Result<Option<ActorPose>, ClientError> {
-        let Some(s) = self
-            .subscriber
-            .receive()
-            .map_err(|e| self.receive_err(e))?
-        else {
+        let Some(s) = self.subscriber.receive().map_err(|e| self.receive_err(e))? else {
             return Ok(None);
         };
         let p = *s.payload();
