@@ -439,3 +439,52 @@ fn a_camera_faster_than_the_detector_still_gets_boxes_on_every_frame() {
     drop((dets, stats, node));
     inst.assert_clean();
 }
+
+/// The documented recording of the user's own footage on vtest.avi.
+const VTEST_RECORDING: &str =
+    "hde run --config deploy/vtest.toml --frames 350 --record-tracks runs/vtest-tracks";
+
+// vtest.avi frames 350–794 are reserved for independent evaluation: never
+// recorded for training. The documented command stops at frame 349; this
+// runs it and checks the dataset it writes.
+#[test]
+fn the_documented_vtest_recording_holds_no_reserved_frame() {
+    let doc = std::fs::read_to_string(repo_root().join("deploy/README.md")).unwrap();
+    assert!(
+        doc.contains(VTEST_RECORDING),
+        "deploy/README.md documents another command"
+    );
+    let inst = Instance::new("vtestrec", &vtest_config());
+    let dir = temp("vtest-tracks");
+    let out = run(
+        &inst,
+        &["--frames", "350", "--record-tracks", dir.to_str().unwrap()],
+    );
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{}\n{log}", out.status);
+    let s = summary(&out);
+    assert_eq!(s["frames"], 350, "{s}");
+    // No frame missing from the stream: seq is the file's frame index.
+    assert_eq!(s["source_skipped"], 0, "{s}");
+    let tracks = std::fs::read_to_string(dir.join("tracks.csv")).unwrap();
+    let mut lines = tracks.lines();
+    let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |k: &str| head.iter().position(|h| *h == k).unwrap();
+    let (seq_col, sequence_col) = (col("seq"), col("sequence"));
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let seqs: Vec<u64> = rows.iter().map(|r| r[seq_col].parse().unwrap()).collect();
+    let max = seqs.iter().max().copied().unwrap_or_default();
+    assert!(
+        max <= 349,
+        "frame {max} of the reserved 350–794 was recorded"
+    );
+    assert!(rows.len() >= 100, "only {} crops recorded", rows.len());
+    let sequences: std::collections::BTreeSet<&str> =
+        rows.iter().map(|r| r[sequence_col]).collect();
+    assert!(sequences.len() >= 2, "{sequences:?}");
+    // The trainer's index lists the same crops.
+    let index = std::fs::read_to_string(dir.join("index.csv")).unwrap();
+    assert_eq!(index.lines().count(), rows.len() + 1);
+    std::fs::remove_dir_all(&dir).unwrap();
+    inst.assert_clean_within(Duration::from_secs(2));
+}

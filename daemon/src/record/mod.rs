@@ -138,22 +138,28 @@ struct Ports {
 
 impl Ports {
     /// Everything that arrived: frames first (a crop's frame was sent
-    /// before it), then crops, then poses.
+    /// before it), again after each crop (its context crop takes a
+    /// moment, and the `frames` queue is short), then poses.
     fn take(&self, intake: &mut Intake, jobs: &std::sync::mpsc::SyncSender<Job>) {
         self.frames.drain_events();
         self.crops.drain_events();
         self.poses.drain_events();
+        self.take_frames(intake);
+        while let Ok(Some(c)) = self.crops.sub.receive() {
+            intake.crop(c.user_header(), c.payload(), jobs);
+            self.take_frames(intake);
+        }
+        while let Ok(Some(p)) = self.poses.sub.receive() {
+            intake.pose(p.payload());
+        }
+    }
+
+    fn take_frames(&self, intake: &mut Intake) {
         while let Ok(Some(f)) = self.frames.sub.receive() {
             let h = *f.user_header();
             if h.validate(f.payload().len()).is_ok() {
                 intake.frame(&h, f.payload());
             }
-        }
-        while let Ok(Some(c)) = self.crops.sub.receive() {
-            intake.crop(c.user_header(), c.payload(), jobs);
-        }
-        while let Ok(Some(p)) = self.poses.sub.receive() {
-            intake.pose(p.payload());
         }
     }
 }
