@@ -277,6 +277,66 @@ pub fn interpolate(a: &CameraModel, b: &CameraModel, t: f64) -> CameraModel {
     }
 }
 
+/// θ_world → θ_image at the ground point `at` (`docs/architecture.md`,
+/// "Angles"): the direction, on screen, from the projection of `at` to the
+/// projection of `at + ε·(cos θ, sin θ, 0)`. The inverse of [`theta_world`].
+pub fn theta_image(cam: &CameraModel, at: &Point3<f64>, theta_world: f64) -> Option<f64> {
+    const EPS: f64 = 0.05;
+    let ahead = at + Vector3::new(theta_world.cos(), theta_world.sin(), 0.0) * EPS;
+    let (u0, v0) = cam.project(at)?;
+    let (u1, v1) = cam.project(&ahead)?;
+    Some((-(v1 - v0)).atan2(u1 - u0))
+}
+
+/// A facing direction measured in a crop's own frame, on the ground.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GroundFacing {
+    /// Heading on the ground, world frame, radians.
+    pub theta_world: f64,
+    /// The same at the foot point in the image (the model's target).
+    pub theta_image: f64,
+    /// Share of the 3-D vector that lies in the ground plane (1: level,
+    /// 0: straight up or down, no heading to speak of).
+    pub horizontal: f64,
+}
+
+/// Turns a 3-D facing vector seen in a crop (a pose teacher's torso forward,
+/// in the frame of a camera looking straight at the crop's centre: x right,
+/// y down, z away) into a heading on the ground and at the foot point.
+///
+/// The crop's virtual camera is the real one turned, by the smallest
+/// rotation, from its optical axis onto the ray through `crop_centre`
+/// (pixel-index coordinates); the vector goes through that rotation and the
+/// camera's into the world, where its horizontal part is the heading. The
+/// foot point `foot` is cast onto `z = ground_z` for θ_image.
+pub fn facing_from_crop(
+    cam: &CameraModel,
+    crop_centre: (f64, f64),
+    foot: (f64, f64),
+    forward: Vector3<f64>,
+    ground_z: f64,
+    max_range: f64,
+) -> Result<GroundFacing, RayMiss> {
+    let norm = forward.norm();
+    if !(norm.is_finite() && norm > 0.0) {
+        return Err(RayMiss::NoHit);
+    }
+    let (x, y) = cam.undistort(crop_centre.0, crop_centre.1)?;
+    let axis = Vector3::new(x, y, 1.0);
+    let virtual_to_camera =
+        Rotation3::rotation_between(&Vector3::z(), &axis).unwrap_or_else(Rotation3::identity);
+    let world = cam.rotation * (virtual_to_camera * forward);
+    let horizontal = world.xy().norm() / norm;
+    let theta_world = world.y.atan2(world.x);
+    let at = cam.cast(foot.0, foot.1, ground_z, max_range)?;
+    let theta_image = theta_image(cam, &at, theta_world).ok_or(RayMiss::NoHit)?;
+    Ok(GroundFacing {
+        theta_world,
+        theta_image,
+        horizontal,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -294,6 +354,157 @@ mod tests {
             rotation: Rotation3::from_matrix_unchecked(r),
             centre: Vector3::new(0.0, 0.0, h),
         }
+    }
+
+    /// The camera of a rendered synthetic frame as the pipeline sees it.
+    fn model_of(c: &hde_scene::PinholeCamera) -> CameraModel {
+        CameraModel {
+            k: [c.fx, c.fy, c.cx, c.cy],
+            dist: [0.0; 5],
+            rotation: c.rotation,
+            centre: c.translation,
+        }
+    }
+
+    /// What an ideal pose teacher reports for a world heading: the facing
+    /// vector in the frame of a camera looking straight at the crop centre.
+    fn seen_in_crop(
+        cam: &CameraModel,
+        crop_centre: (f64, f64),
+        world: Vector3<f64>,
+    ) -> Vector3<f64> {
+        let (x, y) = cam.undistort(crop_centre.0, crop_centre.1).unwrap();
+        let v = Rotation3::rotation_between(&Vector3::z(), &Vector3::new(x, y, 1.0)).unwrap();
+        v.inverse() * (cam.rotation.inverse() * world)
+    }
+
+    #[test]
+    fn a_teachers_facing_gives_the_renderers_ground_truth() {
+        // Rendered scenes of both actor kinds, every 7th frame: the facing
+        // the actor really has, as an ideal teacher would see it in the crop
+        // around its box, comes back as the renderer's own θ_world and
+        // θ_image (which the scene computes with its own projection).
+        let mut checked = 0;
+        for (kind, seed) in [
+            (hde_scene::ActorKind::Person, 3),
+            (hde_scene::ActorKind::Car, 8),
+        ] {
+            let mut scene = hde_scene::Scene::new(hde_scene::SceneConfig {
+                seed,
+                actor: kind,
+                ..Default::default()
+            })
+            .unwrap();
+            for f in (0..120).step_by(7) {
+                let st = scene.state_at(f);
+                let t = &st.truth;
+                if !t.visible {
+                    continue;
+                }
+                let cam = model_of(&st.camera);
+                let r = &t.rect;
+                let centre = (0.5 * (r.x0 + r.x1) - 0.5, 0.5 * (r.y0 + r.y1) - 0.5);
+                let foot = cam
+                    .project(&Point3::new(t.position[0], t.position[1], 0.0))
+                    .unwrap();
+                let world = Vector3::new(t.theta_world.cos(), t.theta_world.sin(), 0.0);
+                let g = facing_from_crop(
+                    &cam,
+                    centre,
+                    foot,
+                    seen_in_crop(&cam, centre, world),
+                    0.0,
+                    1e4,
+                )
+                .unwrap();
+                let close = |a: f64, b: f64| (a - b).sin().abs() < 1e-6 && (a - b).cos() > 0.0;
+                assert!(
+                    close(g.theta_world, t.theta_world),
+                    "{g:?} vs {}",
+                    t.theta_world
+                );
+                assert!(
+                    close(g.theta_image, t.theta_image),
+                    "{g:?} vs {}",
+                    t.theta_image
+                );
+                assert!((g.horizontal - 1.0).abs() < 1e-9);
+                checked += 1;
+            }
+        }
+        assert!(checked >= 20, "{checked} frames checked");
+    }
+
+    #[test]
+    fn the_crops_own_camera_matters_off_the_optical_axis() {
+        // A camera 10 m up, pitched 30° down; an actor facing along +x far to
+        // the image's left: reading the crop's frame as the camera's own
+        // would tilt the heading; the virtual camera's rotation removes it.
+        let cam = oblique(
+            Vector3::new(0.0, -20.0, 10.0),
+            Vector3::new(0.0, 0.0, 0.0),
+            [0.0; 5],
+        );
+        let ground = Point3::new(-12.0, 4.0, 0.0);
+        let (u, v) = cam.project(&ground).unwrap();
+        let centre = (u, v - 40.0);
+        let world = Vector3::new(1.0, 0.0, 0.0);
+        let seen = seen_in_crop(&cam, centre, world);
+        let right = facing_from_crop(&cam, centre, (u, v), seen, 0.0, 1e4).unwrap();
+        assert!(right.theta_world.abs() < 1e-9, "{right:?}");
+        // The same vector taken as camera axes (no virtual rotation).
+        let naive = cam.rotation * seen;
+        let naive_theta = naive.y.atan2(naive.x);
+        assert!(
+            naive_theta.abs() > 0.05,
+            "off-axis error only {naive_theta} rad"
+        );
+    }
+
+    #[test]
+    fn theta_image_inverts_theta_world() {
+        let cam = oblique(
+            Vector3::new(5.0, -30.0, 12.0),
+            Vector3::new(0.0, 0.0, 0.0),
+            [0.0; 5],
+        );
+        let at = Point3::new(2.0, 3.0, 0.0);
+        let (u, v) = cam.project(&at).unwrap();
+        for k in 0..16 {
+            let tw = -PI + k as f64 * PI / 8.0 + 0.1;
+            let ti = theta_image(&cam, &at, tw).unwrap();
+            let back = theta_world(&cam, (u, v), ti, 0.0, 1e4).unwrap();
+            assert!(
+                (back - tw).sin().abs() < 1e-3 && (back - tw).cos() > 0.0,
+                "{tw} -> {ti} -> {back}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_vertical_or_empty_facing_has_no_heading() {
+        let cam = nadir(10.0);
+        let up = facing_from_crop(
+            &cam,
+            (319.5, 239.5),
+            (320.0, 250.0),
+            Vector3::new(0.0, 0.0, 1.0),
+            0.0,
+            1e4,
+        )
+        .unwrap();
+        assert!(up.horizontal < 1e-9, "{up:?}");
+        assert!(facing_from_crop(
+            &cam,
+            (319.5, 239.5),
+            (320.0, 250.0),
+            Vector3::zeros(),
+            0.0,
+            1e4
+        )
+        .is_err());
+        let nan = Vector3::new(f64::NAN, 0.0, 1.0);
+        assert!(facing_from_crop(&cam, (319.5, 239.5), (320.0, 250.0), nan, 0.0, 1e4).is_err());
     }
 
     fn oblique(eye: Vector3<f64>, target: Vector3<f64>, dist: [f64; 5]) -> CameraModel {
