@@ -105,8 +105,11 @@ fn read_png(path: &Path) -> (u32, Vec<u8>) {
     (info.width, buf)
 }
 
+/// One CSV row, by column name.
+type Row = HashMap<String, String>;
+
 /// A CSV file as header → value maps (no quoting: hde writes none).
-fn csv(path: &Path) -> Vec<HashMap<String, String>> {
+fn csv(path: &Path) -> Vec<Row> {
     let text = std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
     let mut lines = text.lines();
     let head: Vec<String> = lines
@@ -127,7 +130,7 @@ fn csv(path: &Path) -> Vec<HashMap<String, String>> {
         .collect()
 }
 
-fn num(r: &HashMap<String, String>, k: &str) -> f64 {
+fn num(r: &Row, k: &str) -> f64 {
     r[k].parse().unwrap_or_else(|_| panic!("{k} = {:?}", r[k]))
 }
 
@@ -155,7 +158,7 @@ fn assert_counters_add_up(s: &serde_json::Value) {
 /// each track is one sequence numbered 0, 1, … in increasing frame seq
 /// (track ids are the tracker's, per run: a later session may reuse one),
 /// every file is there; returns (index rows, tracks rows).
-fn check_dataset(dir: &Path) -> (Vec<HashMap<String, String>>, Vec<HashMap<String, String>>) {
+fn check_dataset(dir: &Path) -> (Vec<Row>, Vec<Row>) {
     let index = csv(&dir.join("index.csv"));
     let tracks = csv(&dir.join("tracks.csv"));
     assert_eq!(index.len(), tracks.len());

@@ -202,7 +202,12 @@ impl Intake {
     /// kept once the writer stopped (the crop is counted).
     pub(crate) fn crop(&mut self, h: &CropHeader, tensor: &[f32], jobs: &SyncSender<Job>) {
         self.counts.seen += 1;
-        if self.shared.stopped.load(Ordering::Relaxed) || tensor.len() < CROP_TENSOR_LEN {
+        if tensor.len() < CROP_TENSOR_LEN {
+            // Not a crop of the contract (crop's samples always are).
+            self.shared.failed.fetch_add(1, Ordering::Relaxed);
+            return;
+        }
+        if self.shared.stopped.load(Ordering::Relaxed) {
             self.shared.dropped_stopped.fetch_add(1, Ordering::Relaxed);
             return;
         }

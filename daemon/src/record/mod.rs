@@ -49,6 +49,22 @@ const QUEUE: usize = 64;
 /// stops; the rest is counted as dropped.
 const FINISH_TIMEOUT: Duration = Duration::from_secs(5);
 
+/// The recorder's nice value: on a small companion computer the stages get
+/// the CPU first (the recorder's losses are counted, the pipeline's would
+/// not be).
+const NICE: i32 = 10;
+
+/// Lowers this process's scheduling priority to [`NICE`]; failing to is
+/// said, not fatal.
+fn yield_to_the_stages() {
+    // SAFETY: setpriority only changes this process's nice value; it takes
+    // plain integers and touches no memory of ours.
+    let r = unsafe { libc::setpriority(libc::PRIO_PROCESS, 0, NICE) };
+    if r != 0 {
+        warn!(error = %std::io::Error::last_os_error(), "cannot lower the recorder's priority");
+    }
+}
+
 /// The recorder could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
@@ -168,6 +184,7 @@ impl Ports {
 /// (also logged, and appended to `DIR/sessions.jsonl`).
 pub fn run(cfg: &Config, opts: &RecordOptions) -> Result<RecordSummary, RecordError> {
     let dir = &opts.dir;
+    yield_to_the_stages();
     std::fs::create_dir_all(dir).map_err(|e| folder_err(dir)(Box::new(e)))?;
     let first_sequence = files::next_sequence(dir).map_err(|e| folder_err(dir)(Box::new(e)))?;
     let shared = Arc::new(Shared::default());

@@ -126,6 +126,9 @@ pub(crate) struct Writer {
     dir: PathBuf,
     index: File,
     tracks: File,
+    /// Lengths of the two files after the last complete crop: a failed
+    /// append is cut back to them.
+    index_len: u64,
     tracks_len: u64,
     max_bytes: u64,
     shared: Arc<Shared>,
@@ -145,7 +148,9 @@ impl Writer {
             let d = dir.join(sub);
             std::fs::create_dir_all(&d).map_err(io(&d))?;
         }
-        let index = append(&dir.join(files::INDEX), INDEX_HEADER)?;
+        let index_path = dir.join(files::INDEX);
+        let index = append(&index_path, INDEX_HEADER)?;
+        let index_len = index.metadata().map_err(io(&index_path))?.len();
         let tracks_path = dir.join(files::TRACKS);
         let tracks = append(&tracks_path, TRACKS_HEADER)?;
         let tracks_len = tracks.metadata().map_err(io(&tracks_path))?.len();
@@ -153,6 +158,7 @@ impl Writer {
             dir: dir.to_owned(),
             index,
             tracks,
+            index_len,
             tracks_len,
             max_bytes,
             shared,
@@ -262,6 +268,7 @@ impl Writer {
             }
             let index_path = self.dir.join(files::INDEX);
             if let Err(e) = self.index.write_all(index_line.as_bytes()) {
+                let _ = self.index.set_len(self.index_len);
                 let _ = self.tracks.set_len(self.tracks_len);
                 return Err(io(&index_path)(e));
             }
@@ -269,6 +276,7 @@ impl Writer {
         })();
         match result {
             Ok(()) => {
+                self.index_len += index_line.len() as u64;
                 self.tracks_len += tracks_line.len() as u64;
                 self.shared.bytes.fetch_add(size, Ordering::Relaxed);
                 Ok(true)
@@ -323,4 +331,101 @@ fn atomic_write(path: &Path, bytes: &[u8]) -> Result<(), WriteError> {
         let _ = std::fs::remove_file(&part);
         io(path)(e)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::intake::Row;
+    use hde_shm_types::PixelBox;
+    use hde_vision::context::CONTEXT_BYTES;
+
+    fn job(sequence: u32, frame: u32, seq: u64) -> Job {
+        Job {
+            sequence,
+            frame,
+            crop: vec![7; CROP_SIZE * CROP_SIZE * 3],
+            context: Some(vec![9; CONTEXT_BYTES]),
+            row: Row {
+                track_id: 4,
+                seq,
+                capture_ns: seq * 1000,
+                class: 2,
+                source_box: PixelBox {
+                    x0: 1.0,
+                    y0: 2.0,
+                    x1: 30.0,
+                    y1: 20.0,
+                },
+                square: (15.5, 11.0, 29.0),
+                frame_size: (64, 48),
+                context: None,
+                foot_velocity: None,
+                pose: None,
+            },
+        }
+    }
+
+    fn temp(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("hde-writer-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    #[test]
+    fn crops_are_written_whole_and_the_size_limit_writes_nothing_more() {
+        let dir = temp("limit");
+        std::fs::create_dir_all(&dir).unwrap();
+        let shared = Arc::new(Shared::default());
+        let (tx, rx) = std::sync::mpsc::sync_channel(8);
+        for f in 0..4 {
+            tx.send(job(3, f, 10 + f as u64)).unwrap();
+        }
+        drop(tx);
+        // Room for about two crops (each a few hundred bytes compressed).
+        let one = encode_png(&job(0, 0, 0).crop, CROP_SIZE, &dir)
+            .unwrap()
+            .len()
+            + encode_png(&vec![9; CONTEXT_BYTES], CONTEXT_SIZE, &dir)
+                .unwrap()
+                .len();
+        let w = Writer::open(&dir, 2 * one as u64 + 600, shared.clone()).unwrap();
+        let report = w.run(rx);
+        assert_eq!(report.stop.as_ref().map(|s| &s.0), Some(&StopKind::MaxSize));
+        assert_eq!(shared.recorded.load(Ordering::Relaxed), 2);
+        assert_eq!(shared.dropped_stopped.load(Ordering::Relaxed), 2);
+        let index = std::fs::read_to_string(dir.join(files::INDEX)).unwrap();
+        assert_eq!(
+            index,
+            "file,sequence,frame,class,theta_image\n\
+             crops/s00003_f00000.png,3,0,car,\ncrops/s00003_f00001.png,3,1,car,\n"
+        );
+        let tracks = std::fs::read_to_string(dir.join(files::TRACKS)).unwrap();
+        assert_eq!(tracks.lines().count(), 3);
+        assert!(
+            tracks.contains(",4,11,11000,car,1.00,2.00,30.00,20.00,"),
+            "{tracks}"
+        );
+        let mut names: Vec<String> = std::fs::read_dir(dir.join("crops"))
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        names.sort();
+        assert_eq!(names, ["s00003_f00000.png", "s00003_f00001.png"]);
+        assert!(shared.bytes.load(Ordering::Relaxed) <= 2 * one as u64 + 600);
+        // A second session appends after the first, without a second header.
+        assert_eq!(files::next_sequence(&dir).unwrap(), 4);
+        let shared = Arc::new(Shared::default());
+        let (tx, rx) = std::sync::mpsc::sync_channel(1);
+        tx.send(job(4, 0, 0)).unwrap();
+        drop(tx);
+        Writer::open(&dir, 1 << 20, shared).unwrap().run(rx);
+        let index = std::fs::read_to_string(dir.join(files::INDEX)).unwrap();
+        assert_eq!(index.matches("file,").count(), 1);
+        assert!(
+            index.ends_with("crops/s00004_f00000.png,4,0,car,\n"),
+            "{index}"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
