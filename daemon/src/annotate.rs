@@ -317,17 +317,8 @@ pub fn run(cfg: &Config, dir: &Path) -> Result<u64, AnnotateError> {
     info!(dir = %dir.display(), "annotating frames");
     let mut a = Annotator::default();
     loop {
-        let go = match ws.wait_and_process_once_with_timeout(
-            |_| CallbackProgression::Continue,
-            Duration::from_millis(200),
-        ) {
-            Ok(iceoryx2::waitset::WaitSetRunResult::TerminationRequest) => false,
-            Ok(iceoryx2::waitset::WaitSetRunResult::Interrupt) => {
-                !crate::signals::termination_requested(&ws)
-            }
-            Ok(_) => true,
-            Err(e) => return Err(AnnotateError::WaitSet(Box::new(e))),
-        };
+        let go = crate::signals::wait_unless_stopped(&ws, Duration::from_millis(200))
+            .map_err(|e| AnnotateError::WaitSet(Box::new(e)))?;
         a.take(&frames, &dets, &poses);
         // Draw every frame whose pose arrived, or that waited long enough
         // (no actor, or the pipeline dropped it); all of them at the end.

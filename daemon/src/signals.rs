@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetRunResult;
+use iceoryx2::waitset::{WaitSetRunError, WaitSetRunResult};
 
 use crate::ipc::Svc;
 
@@ -62,5 +62,16 @@ pub fn stop_requested(ws: &WaitSet<Svc>, r: WaitSetRunResult) -> bool {
         WaitSetRunResult::TerminationRequest => true,
         WaitSetRunResult::Interrupt => termination_requested(ws),
         _ => false,
+    }
+}
+
+/// One wait of a helper process (annotate, record) of up to `timeout` on
+/// `ws`, processing nothing (the caller drains its inputs after it);
+/// `Ok(false)` once SIGINT/SIGTERM arrived.
+pub fn wait_unless_stopped(ws: &WaitSet<Svc>, timeout: Duration) -> Result<bool, WaitSetRunError> {
+    match ws.wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)? {
+        WaitSetRunResult::TerminationRequest => Ok(false),
+        WaitSetRunResult::Interrupt => Ok(!termination_requested(ws)),
+        _ => Ok(true),
     }
 }

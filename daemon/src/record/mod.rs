@@ -215,17 +215,8 @@ pub fn run(cfg: &Config, opts: &RecordOptions) -> Result<RecordSummary, RecordEr
     info!(dir = %dir.display(), first_sequence, max_mb = opts.max_bytes >> 20, "recording tracks");
     let mut intake = Intake::new(first_sequence, shared.clone());
     loop {
-        let go = match ws.wait_and_process_once_with_timeout(
-            |_| CallbackProgression::Continue,
-            Duration::from_millis(200),
-        ) {
-            Ok(iceoryx2::waitset::WaitSetRunResult::TerminationRequest) => false,
-            Ok(iceoryx2::waitset::WaitSetRunResult::Interrupt) => {
-                !crate::signals::termination_requested(&ws)
-            }
-            Ok(_) => true,
-            Err(e) => return Err(RecordError::WaitSet(Box::new(e))),
-        };
+        let go = crate::signals::wait_unless_stopped(&ws, Duration::from_millis(200))
+            .map_err(|e| RecordError::WaitSet(Box::new(e)))?;
         ports.take(&mut intake, &tx);
         intake.release(&tx, !go);
         if !go {
