@@ -25,6 +25,7 @@ pub mod eval;
 pub mod experiment;
 pub mod export;
 pub mod import;
+pub mod label;
 pub mod loss;
 pub mod net;
 pub mod train;

@@ -37,6 +37,12 @@ enum Command {
         #[command(subcommand)]
         which: ExperimentCommand,
     },
+    /// Label a recording (`hde run --record-tracks DIR`) from the tracks'
+    /// motion: a crop whose actor walks gets the direction of its foot
+    /// point's image motion as θ_image (fixed cameras only). Writes the
+    /// labels into DIR/index.csv (keeping labels already there) and their
+    /// source into DIR/labels.csv.
+    Label(LabelArgs),
     /// Copy a trained model into a wider network that computes the same
     /// function (Net2WiderNet), to fine-tune a wider model from it instead
     /// of training one from scratch.
@@ -67,6 +73,21 @@ enum Command {
         #[arg(long)]
         mirror_average: bool,
     },
+}
+
+#[derive(Args)]
+struct LabelArgs {
+    /// The recording folder (crops/, index.csv, tracks.csv).
+    dir: PathBuf,
+    /// Label from the foot point's motion (the only labeller so far).
+    #[arg(long, required = true)]
+    from_motion: bool,
+    /// Slowest motion labelled, box heights per second.
+    #[arg(long, default_value_t = 0.25)]
+    min_speed: f64,
+    /// Crops on each side whose velocities are averaged.
+    #[arg(long, default_value_t = 2)]
+    half_window: usize,
 }
 
 #[derive(Args)]
@@ -204,6 +225,28 @@ fn gen(a: GenArgs) -> Result<()> {
         data.crops.len(),
         spec.sequences,
         a.out.display()
+    );
+    Ok(())
+}
+
+fn label(a: LabelArgs) -> Result<()> {
+    use hde_train::label::{motion_labels, read_tracks, write_labels, MotionRule};
+    if !a.from_motion {
+        bail!("say which labels: --from-motion");
+    }
+    let rule = MotionRule {
+        half_window: a.half_window,
+        min_speed: a.min_speed,
+    };
+    let rows = read_tracks(&a.dir.join("tracks.csv"))?;
+    let labels = motion_labels(&rows, &rule);
+    let set = write_labels(&a.dir, &labels)?;
+    eprintln!(
+        "{} of {} crops move faster than {} box heights/s: {set} new labels in {}",
+        labels.len(),
+        rows.len(),
+        a.min_speed,
+        a.dir.join("index.csv").display()
     );
     Ok(())
 }
@@ -363,6 +406,7 @@ fn main() -> Result<()> {
         Command::Train(a) => train(a),
         Command::Eval(a) => eval(a),
         Command::Widen(a) => widen(a),
+        Command::Label(a) => label(a),
         Command::Export {
             checkpoint: None,
             alpha,
