@@ -149,7 +149,7 @@ impl Detect {
         )?;
         let c = &self.classes;
         let repeated = c.iter().enumerate().any(|(i, x)| c[..i].contains(x));
-        let names: Vec<_> = c.iter().map(|x| format!("{x:?}").to_lowercase()).collect();
+        let names: Vec<_> = c.iter().map(|x| x.actor_class().name()).collect();
         check(
             !c.is_empty() && !repeated,
             "detect.classes",

@@ -143,19 +143,6 @@ pub struct Raycast {
     pub min_confidence: f32,
 }
 
-impl Raycast {
-    /// What `hde_vision::raycast::solve` takes from this section.
-    pub fn params(&self) -> hde_vision::raycast::RaycastParams {
-        hde_vision::raycast::RaycastParams {
-            ground_z: self.ground_z,
-            max_range_m: self.max_range_m,
-            footprint_correction: self.footprint_correction,
-            pixel_sigma: self.pixel_sigma,
-            min_confidence: self.min_confidence,
-        }
-    }
-}
-
 impl Default for Raycast {
     fn default() -> Self {
         Raycast {
@@ -170,6 +157,17 @@ impl Default for Raycast {
 }
 
 impl Raycast {
+    /// What `hde_vision::raycast::solve` takes from this section.
+    pub fn params(&self) -> hde_vision::raycast::RaycastParams {
+        hde_vision::raycast::RaycastParams {
+            ground_z: self.ground_z,
+            max_range_m: self.max_range_m,
+            footprint_correction: self.footprint_correction,
+            pixel_sigma: self.pixel_sigma,
+            min_confidence: self.min_confidence,
+        }
+    }
+
     /// Checks `[raycast]`.
     pub fn validate(&self) -> Result<(), Invalid> {
         check(

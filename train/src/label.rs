@@ -117,14 +117,19 @@ pub fn read_tracks(path: &Path) -> Result<Vec<TrackRow>, LabelError> {
                 .parse::<f64>()
                 .map_err(|_| bad(i + 2, format!("`{what}` is {:?}, not a number", get(k))))
         };
+        let index = |k: usize, what: &str| {
+            get(k)
+                .parse::<u32>()
+                .map_err(|_| bad(i + 2, format!("`{what}` is {:?}, not an index", get(k))))
+        };
         let velocity = match (get(vx), get(vy)) {
             ("", _) | (_, "") => None,
             _ => Some((num(vx, "foot_vx_px_s")?, num(vy, "foot_vy_px_s")?)),
         };
         rows.push(TrackRow {
             file: get(file).to_owned(),
-            sequence: num(sequence, "sequence")? as u32,
-            frame: num(frame, "frame")? as u32,
+            sequence: index(sequence, "sequence")?,
+            frame: index(frame, "frame")?,
             box_height: num(y1, "box_y1")? - num(y0, "box_y0")?,
             foot_velocity: velocity,
         });

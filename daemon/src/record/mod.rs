@@ -12,8 +12,9 @@
 //! time, class, box, squares, the foot point's image motion, the pose).
 //!
 //! It never slows the pipeline: its subscriber queues overflow into its own
-//! losses (iceoryx2 safe overflow), the port thread only copies and hands
-//! owned buffers to a writer thread through a bounded queue, and a full
+//! losses (iceoryx2 safe overflow), the port thread copies frames, quantises
+//! each crop and cuts its context crop, then hands owned buffers to a
+//! writer thread (PNG encoding, files) through a bounded queue, and a full
 //! queue drops the crop and counts it. A full disk or `--record-max-mb`
 //! stops the recording (one clear line), not the run. Layout and
 //! guarantees: `deploy/README.md` ("Recording your own flight").
@@ -75,7 +76,7 @@ pub enum RecordError {
         dir: PathBuf,
         /// Why.
         #[source]
-        source: Box<dyn std::error::Error + Send + Sync + 'static>,
+        source: ipc::Cause,
     },
     /// Ports.
     #[error(transparent)]
@@ -136,12 +137,10 @@ pub struct RecordSummary {
     pub stop_message: Option<String>,
 }
 
-fn folder_err(
-    dir: &Path,
-) -> impl FnOnce(Box<dyn std::error::Error + Send + Sync>) -> RecordError + '_ {
-    move |source| RecordError::Folder {
+fn folder_err(dir: &Path, e: impl std::error::Error + Send + Sync + 'static) -> RecordError {
+    RecordError::Folder {
         dir: dir.to_owned(),
-        source,
+        source: Box::new(e),
     }
 }
 
@@ -185,11 +184,11 @@ impl Ports {
 pub fn run(cfg: &Config, opts: &RecordOptions) -> Result<RecordSummary, RecordError> {
     let dir = &opts.dir;
     yield_to_the_stages();
-    std::fs::create_dir_all(dir).map_err(|e| folder_err(dir)(Box::new(e)))?;
-    let first_sequence = files::next_sequence(dir).map_err(|e| folder_err(dir)(Box::new(e)))?;
+    std::fs::create_dir_all(dir).map_err(|e| folder_err(dir, e))?;
+    let first_sequence = files::next_sequence(dir).map_err(|e| folder_err(dir, e))?;
     let shared = Arc::new(Shared::default());
-    let writer = Writer::open(dir, opts.max_bytes, shared.clone())
-        .map_err(|e| folder_err(dir)(Box::new(e)))?;
+    let writer =
+        Writer::open(dir, opts.max_bytes, shared.clone()).map_err(|e| folder_err(dir, e))?;
     let node = ipc::node(cfg, "record")?;
     let n = ServiceNames::new(&cfg.instance.prefix)?;
     let ports = Ports {

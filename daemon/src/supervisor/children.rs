@@ -156,36 +156,24 @@ impl Launcher {
             })
     }
 
-    /// Starts `hde annotate DIR`.
-    pub(crate) fn spawn_annotator(&self, dir: &std::path::Path) -> Result<Child, SupervisorError> {
-        let mut cmd = self.command();
-        cmd.arg("annotate").arg(dir);
-        cmd.spawn().map_err(|source| SupervisorError::Spawn {
-            what: "hde annotate".to_owned(),
-            source,
-        })
-    }
-
-    /// Starts `hde record DIR --max-mb N`.
-    pub(crate) fn spawn_recorder(
+    /// Starts a helper process, `hde <name> <args…>` (`annotate DIR`,
+    /// `record DIR --max-mb N`).
+    pub(crate) fn spawn_helper(
         &self,
-        dir: &std::path::Path,
-        max_mb: u64,
+        name: &'static str,
+        args: &[std::ffi::OsString],
     ) -> Result<Child, SupervisorError> {
-        self.record_command(dir, max_mb)
+        self.helper_command(name, args)
             .spawn()
             .map_err(|source| SupervisorError::Spawn {
-                what: "hde record".to_owned(),
+                what: format!("hde {name}"),
                 source,
             })
     }
 
-    fn record_command(&self, dir: &std::path::Path, max_mb: u64) -> Command {
+    fn helper_command(&self, name: &str, args: &[std::ffi::OsString]) -> Command {
         let mut cmd = self.command();
-        cmd.arg("record")
-            .arg(dir)
-            .arg("--max-mb")
-            .arg(max_mb.to_string());
+        cmd.arg(name).args(args);
         cmd
     }
 
@@ -346,7 +334,10 @@ mod tests {
         for v in crate::notify::ENV_VARS {
             assert_eq!(env(&capture, v), Some(None), "{v} is removed");
         }
-        let record = l.record_command(std::path::Path::new("runs/rec"), 64);
+        let record = l.helper_command(
+            "record",
+            &["runs/rec".into(), "--max-mb".into(), "64".into()],
+        );
         assert_eq!(args(&record), ["record", "runs/rec", "--max-mb", "64"]);
         assert_eq!(env(&record, CONFIG_ENV), Some(Some("[source]\n".into())));
         assert_eq!(env(&record, EPOCH_ENV), Some(None));

@@ -160,7 +160,8 @@ pub fn run(opts: &RunOptions) -> Result<Summary, SupervisorError> {
                 sup.watch(&ws, &wake)?;
                 sup.shutdown()
             }
-            Started::Interrupted => sup.stop_children().then_summary(),
+            // `await_running` stopped the stages; `Drop` stops the helpers.
+            Started::Interrupted => sup.rec.summary(0, 0, 0),
         }
     };
     clean_dead_nodes(cfg, false)?;
@@ -263,15 +264,23 @@ impl<'a> Supervisor<'a> {
     /// The annotator and the recorder subscribe before the first frame is
     /// captured; they are helpers, not stages: never restarted, stopped last.
     fn start_helpers(&mut self) -> Result<(), SupervisorError> {
+        // (subcommand, who, arguments)
+        let mut wanted: Vec<(&'static str, &str, Vec<std::ffi::OsString>)> = Vec::new();
         if let Some(dir) = &self.opts.annotate {
-            let child = self.launcher.spawn_annotator(dir)?;
-            info!(pid = child.id(), dir = %dir.display(), "annotator started");
-            self.helpers.push(("annotate", child));
+            wanted.push(("annotate", "annotator", vec![dir.into()]));
         }
         if let Some((dir, max_mb)) = &self.opts.record {
-            let child = self.launcher.spawn_recorder(dir, *max_mb)?;
-            info!(pid = child.id(), dir = %dir.display(), max_mb, "recorder started");
-            self.helpers.push(("record", child));
+            let max_mb = max_mb.to_string().into();
+            wanted.push((
+                "record",
+                "recorder",
+                vec![dir.into(), "--max-mb".into(), max_mb],
+            ));
+        }
+        for (name, who, args) in wanted {
+            let child = self.launcher.spawn_helper(name, &args)?;
+            info!(pid = child.id(), ?args, "{who} started");
+            self.helpers.push((name, child));
         }
         Ok(())
     }
@@ -598,7 +607,7 @@ impl<'a> Supervisor<'a> {
 
     /// SIGTERM to every stage (upstream first), SIGKILL after
     /// `supervisor.stop_timeout_ms`.
-    fn stop_children(&mut self) -> &mut Self {
+    fn stop_children(&mut self) {
         let children = self
             .stages
             .iter_mut()
@@ -606,12 +615,6 @@ impl<'a> Supervisor<'a> {
             .filter_map(|p| Some((p.stage.name(), p.child.take()?)))
             .collect();
         terminate_with_timeout(children, self.stop_timeout());
-        self
-    }
-
-    /// The summary of a run that ends before it began.
-    fn then_summary(&mut self) -> Summary {
-        self.rec.summary(0, 0, 0)
     }
 
     /// Stops the stages, then the helpers, and sums up the run.

@@ -231,9 +231,8 @@ fn gen(a: GenArgs) -> Result<()> {
 
 fn label(a: LabelArgs) -> Result<()> {
     use hde_train::label::{motion_labels, read_tracks, write_labels, MotionRule};
-    if !a.from_motion {
-        bail!("say which labels: --from-motion");
-    }
+    // clap requires --from-motion: the only labeller so far.
+    debug_assert!(a.from_motion);
     let rule = MotionRule {
         half_window: a.half_window,
         min_speed: a.min_speed,
