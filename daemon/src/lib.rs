@@ -17,6 +17,7 @@
 //! `hde-config` (the TOML). The map is `docs/architecture.md`.
 
 pub mod annotate;
+pub mod contract;
 pub mod ipc;
 pub mod launch;
 pub mod notify;

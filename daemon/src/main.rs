@@ -45,6 +45,10 @@ enum Command {
     /// (what `hde run --record-tracks DIR` starts beside the stages).
     #[command(hide = true)]
     Record(RecordArgs),
+    /// The wire contract for programs in other languages: every service's
+    /// name, payload type, attribute and queue sizes, and every payload's
+    /// size, alignment and field offsets (docs/consumers.md).
+    Contract(ContractArgs),
     /// Configuration tools.
     Config {
         #[command(subcommand)]
@@ -167,6 +171,15 @@ struct AnnotateArgs {
     dir: PathBuf,
     #[command(flatten)]
     instance: InstanceArgs,
+}
+
+#[derive(Args)]
+struct ContractArgs {
+    #[command(flatten)]
+    instance: InstanceArgs,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    json: bool,
 }
 
 #[derive(Args)]
@@ -495,6 +508,15 @@ fn main() -> ExitCode {
             Err(e) => Err(e),
         },
         Command::Top(a) => top(a),
+        Command::Contract(a) => load_config(&a.instance).and_then(|cfg| {
+            let v = hde_daemon::contract::json(&cfg)?;
+            if a.json {
+                println!("{v}");
+            } else {
+                print!("{}", hde_daemon::contract::render(&v));
+            }
+            Ok(())
+        }),
         Command::Annotate(a) => {
             hde_daemon::signals::block_termination();
             load_config(&a.instance).and_then(|cfg| {

@@ -20,6 +20,8 @@
 //! the layout version. Crates that only compute on the payloads (the vision
 //! kernels, the trainer) use the types without it, and without iceoryx2.
 
+#[cfg(feature = "iceoryx2")]
+pub mod contract;
 pub mod names;
 #[cfg(feature = "iceoryx2")]
 pub mod open;

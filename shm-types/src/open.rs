@@ -48,6 +48,20 @@ pub struct ServiceSpec {
     pub max_loaned: usize,
 }
 
+impl ServiceSpec {
+    /// Notifiers of the companion event service: one per publisher and
+    /// subscriber (a subscriber that sends nothing still may).
+    pub const fn event_notifiers(&self) -> usize {
+        self.max_publishers + self.max_subscribers
+    }
+
+    /// Listeners of the companion event service: one per subscriber, and
+    /// one for a monitor.
+    pub const fn event_listeners(&self) -> usize {
+        self.max_subscribers + 1
+    }
+}
+
 /// `frames`: large samples; crop holds up to 3 while it waits for boxes.
 /// Queue + held = 7 frames: a consumer stalled for 115 ms at 60 fps (a
 /// scheduling hiccup of a loaded companion computer) loses nothing.
@@ -362,8 +376,8 @@ pub fn event<S: iceoryx2::service::Service>(
     let verifier = layout_verifier(name)?;
     node.service_builder(&sn)
         .event()
-        .max_notifiers(spec.max_publishers + spec.max_subscribers)
-        .max_listeners(spec.max_subscribers + 1)
+        .max_notifiers(spec.event_notifiers())
+        .max_listeners(spec.event_listeners())
         .open_or_create_with_attributes(&verifier)
         .map_err(|e| match e {
             EventOpenOrCreateError::EventOpenError(
