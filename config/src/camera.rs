@@ -1,6 +1,7 @@
 //! `[camera]`: a real camera's intrinsics and placement, and who publishes
 //! its pose.
 
+use hde_shm_types::Intrinsics;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{check, Invalid};
@@ -139,5 +140,134 @@ impl Camera {
             )?;
         }
         Ok(())
+    }
+}
+
+impl Camera {
+    /// The camera of `[camera]` for a `width × height` frame: intrinsics
+    /// (scaled when the frame is not the calibrated size), and `T_world_camera`
+    /// as row-major rotation and translation (camera axes x right, y down, z
+    /// forward).
+    pub fn static_pose(&self, width: u32, height: u32) -> (Intrinsics, [f64; 9], [f64; 3]) {
+        let c = self;
+        let (w, h) = (f64::from(width), f64::from(height));
+        let (cw, ch) = if c.width == 0 {
+            (w, h)
+        } else {
+            (f64::from(c.width), f64::from(c.height))
+        };
+        let fx = if c.fx > 0.0 {
+            c.fx
+        } else {
+            0.5 * cw / (0.5 * c.hfov_deg.to_radians()).tan()
+        };
+        let fy = if c.fy > 0.0 { c.fy } else { fx };
+        let cx = if c.cx >= 0.0 { c.cx } else { 0.5 * cw - 0.5 };
+        let cy = if c.cy >= 0.0 { c.cy } else { 0.5 * ch - 0.5 };
+        let (sx, sy) = (w / cw, h / ch);
+        let intrinsics = Intrinsics {
+            fx: fx * sx,
+            fy: fy * sy,
+            cx: (cx + 0.5) * sx - 0.5,
+            cy: (cy + 0.5) * sy - 0.5,
+            distortion: c.distortion,
+            width,
+            height,
+        };
+        let (yaw, pitch, roll) = (
+            c.yaw_deg.to_radians(),
+            c.pitch_deg.to_radians(),
+            c.roll_deg.to_radians(),
+        );
+        let fwd = [
+            pitch.cos() * yaw.cos(),
+            pitch.cos() * yaw.sin(),
+            -pitch.sin(),
+        ];
+        let right0 = [yaw.sin(), -yaw.cos(), 0.0];
+        let down0 = cross(fwd, right0);
+        let (cr, sr) = (roll.cos(), roll.sin());
+        let right: [f64; 3] = std::array::from_fn(|i| cr * right0[i] + sr * down0[i]);
+        let down: [f64; 3] = std::array::from_fn(|i| -sr * right0[i] + cr * down0[i]);
+        // Columns are the camera axes in world coordinates.
+        let rotation = [
+            right[0], down[0], fwd[0], //
+            right[1], down[1], fwd[1], //
+            right[2], down[2], fwd[2],
+        ];
+        (intrinsics, rotation, c.position)
+    }
+}
+
+fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [
+        a[1] * b[2] - a[2] * b[1],
+        a[2] * b[0] - a[0] * b[2],
+        a[0] * b[1] - a[1] * b[0],
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn axes(r: &[f64; 9]) -> ([f64; 3], [f64; 3], [f64; 3]) {
+        ([r[0], r[3], r[6]], [r[1], r[4], r[7]], [r[2], r[5], r[8]])
+    }
+
+    fn close(a: [f64; 3], b: [f64; 3]) -> bool {
+        a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-12)
+    }
+
+    #[test]
+    fn static_camera_axes_follow_yaw_pitch_and_roll() {
+        let mut c = Camera {
+            pitch_deg: 0.0,
+            ..Default::default()
+        };
+        let (_, r, _) = c.static_pose(640, 480);
+        let (x, y, z) = axes(&r);
+        assert!(
+            close(z, [1.0, 0.0, 0.0]) && close(x, [0.0, -1.0, 0.0]) && close(y, [0.0, 0.0, -1.0])
+        );
+        c.pitch_deg = 90.0;
+        c.yaw_deg = 90.0;
+        let (_, r, _) = c.static_pose(640, 480);
+        let (x, y, z) = axes(&r);
+        // Straight down, image top towards +y.
+        assert!(close(z, [0.0, 0.0, -1.0]), "{z:?}");
+        assert!(close(x, [1.0, 0.0, 0.0]), "{x:?}");
+        assert!(close(y, [0.0, -1.0, 0.0]), "{y:?}");
+        // A proper rotation for any angles.
+        c.yaw_deg = 33.0;
+        c.pitch_deg = 27.0;
+        c.roll_deg = -8.0;
+        let (_, r, _) = c.static_pose(640, 480);
+        let m = nalgebra::Matrix3::from_row_slice(&r);
+        assert!((m.transpose() * m - nalgebra::Matrix3::identity()).norm() < 1e-12);
+        assert!((m.determinant() - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn intrinsics_scale_with_the_frame_size() {
+        let c = Camera {
+            fx: 800.0,
+            cx: 383.5,
+            cy: 287.5,
+            width: 768,
+            height: 576,
+            ..Default::default()
+        };
+        let (k, _, _) = c.static_pose(768, 576);
+        assert_eq!((k.fx, k.fy, k.cx, k.cy), (800.0, 800.0, 383.5, 287.5));
+        let (k, _, _) = c.static_pose(384, 288);
+        assert_eq!((k.fx, k.fy, k.cx, k.cy), (400.0, 400.0, 191.5, 143.5));
+        // From the field of view: 90° over 640 px is f = 320.
+        let c = Camera {
+            hfov_deg: 90.0,
+            ..Default::default()
+        };
+        let (k, _, _) = c.static_pose(640, 480);
+        assert!((k.fx - 320.0).abs() < 1e-9 && (k.cx - 319.5).abs() < 1e-12);
     }
 }

@@ -119,6 +119,11 @@ struct RunArgs {
     /// Stop recording (not the run) once this many MB were written.
     #[arg(long, value_name = "MB", requires = "record_tracks", default_value_t = hde_daemon::record::DEFAULT_MAX_MB)]
     record_max_mb: u64,
+    /// Whose crops to record: the chosen actor's (the crops infer gets,
+    /// with their poses) or every detected actor's (a sequence per person
+    /// of a busy scene, cut by the crop stage's kernel).
+    #[arg(long, value_enum, requires = "record_tracks", default_value_t)]
+    record_actors: hde_daemon::record::RecordActors,
     /// Stop after this many captured frames and print the summary JSON.
     #[arg(long)]
     frames: Option<u64>,
@@ -166,14 +171,6 @@ struct TopArgs {
 }
 
 #[derive(Args)]
-struct AnnotateArgs {
-    /// Folder for `frame-<seq>.png`.
-    dir: PathBuf,
-    #[command(flatten)]
-    instance: InstanceArgs,
-}
-
-#[derive(Args)]
 struct ContractArgs {
     #[command(flatten)]
     instance: InstanceArgs,
@@ -183,12 +180,23 @@ struct ContractArgs {
 }
 
 #[derive(Args)]
+struct AnnotateArgs {
+    /// Folder for `frame-<seq>.png`.
+    dir: PathBuf,
+    #[command(flatten)]
+    instance: InstanceArgs,
+}
+
+#[derive(Args)]
 struct RecordArgs {
     /// The recording folder (created if missing).
     dir: PathBuf,
     /// Stop recording once this many MB were written this session.
     #[arg(long, value_name = "MB", default_value_t = hde_daemon::record::DEFAULT_MAX_MB)]
     max_mb: u64,
+    /// Whose crops (see `hde run --record-actors`).
+    #[arg(long, value_enum, default_value_t)]
+    actors: hde_daemon::record::RecordActors,
     #[command(flatten)]
     instance: InstanceArgs,
 }
@@ -369,7 +377,14 @@ fn run(args: RunArgs) -> Result<()> {
         infer_args,
         detect_args,
         annotate: args.annotate.clone(),
-        record: args.record_tracks.clone().map(|d| (d, args.record_max_mb)),
+        record: args
+            .record_tracks
+            .clone()
+            .map(|dir| hde_daemon::record::RecordOptions {
+                dir,
+                max_bytes: args.record_max_mb.saturating_mul(1 << 20),
+                actors: args.record_actors,
+            }),
         live: !args.quiet,
     })?;
     // A reader that went away (a closed pipe) must not turn a clean stop
@@ -531,6 +546,7 @@ fn main() -> ExitCode {
                 let opts = hde_daemon::record::RecordOptions {
                     dir: a.dir,
                     max_bytes: a.max_mb.saturating_mul(1 << 20),
+                    actors: a.actors,
                 };
                 hde_daemon::record::run(&cfg, &opts)
                     .map(|_| ())

@@ -321,12 +321,59 @@ pub fn facing_from_crop(
     if !(norm.is_finite() && norm > 0.0) {
         return Err(RayMiss::NoHit);
     }
+    let world = crop_to_world(cam, crop_centre, forward)?;
+    let horizontal = world.xy().norm() / norm;
+    on_the_ground(cam, foot, world, horizontal, ground_z, max_range)
+}
+
+/// Like [`facing_from_crop`], from the person's left-to-right line (a pose
+/// teacher's shoulders plus hips) instead of a facing vector: the facing is
+/// the world's up × that line, so a camera that looks down at the person
+/// (whose crop's "up" is not the world's) costs nothing. `horizontal` is
+/// then the share of the line that lies in the ground plane.
+pub fn facing_from_across(
+    cam: &CameraModel,
+    crop_centre: (f64, f64),
+    foot: (f64, f64),
+    across: Vector3<f64>,
+    ground_z: f64,
+    max_range: f64,
+) -> Result<GroundFacing, RayMiss> {
+    let norm = across.norm();
+    if !(norm.is_finite() && norm > 0.0) {
+        return Err(RayMiss::NoHit);
+    }
+    let line = crop_to_world(cam, crop_centre, across)?;
+    let horizontal = line.xy().norm() / norm;
+    let facing = Vector3::z().cross(&line);
+    on_the_ground(cam, foot, facing, horizontal, ground_z, max_range)
+}
+
+/// A vector in the frame of the crop's virtual camera (the real one turned,
+/// by the smallest rotation, onto the ray through `crop_centre`) in world
+/// coordinates.
+fn crop_to_world(
+    cam: &CameraModel,
+    crop_centre: (f64, f64),
+    v: Vector3<f64>,
+) -> Result<Vector3<f64>, RayMiss> {
     let (x, y) = cam.undistort(crop_centre.0, crop_centre.1)?;
     let axis = Vector3::new(x, y, 1.0);
     let virtual_to_camera =
         Rotation3::rotation_between(&Vector3::z(), &axis).unwrap_or_else(Rotation3::identity);
-    let world = cam.rotation * (virtual_to_camera * forward);
-    let horizontal = world.xy().norm() / norm;
+    Ok(cam.rotation * (virtual_to_camera * v))
+}
+
+/// The heading of a world vector's horizontal part, on the ground and at
+/// the foot point in the image.
+fn on_the_ground(
+    cam: &CameraModel,
+    foot: (f64, f64),
+    world: Vector3<f64>,
+    horizontal: f64,
+    ground_z: f64,
+    max_range: f64,
+) -> Result<GroundFacing, RayMiss> {
     let theta_world = world.y.atan2(world.x);
     let at = cam.cast(foot.0, foot.1, ground_z, max_range)?;
     let theta_image = theta_image(cam, &at, theta_world).ok_or(RayMiss::NoHit)?;
@@ -429,6 +476,21 @@ mod tests {
                     t.theta_image
                 );
                 assert!((g.horizontal - 1.0).abs() < 1e-9);
+                // The same from the person's left-to-right line (its right
+                // is facing × up), as the teacher's shoulders and hips give.
+                let across = world.cross(&Vector3::z());
+                let a = facing_from_across(
+                    &cam,
+                    centre,
+                    foot,
+                    seen_in_crop(&cam, centre, across),
+                    0.0,
+                    1e4,
+                )
+                .unwrap();
+                assert!(close(a.theta_world, t.theta_world), "{a:?}");
+                assert!(close(a.theta_image, t.theta_image), "{a:?}");
+                assert!((a.horizontal - 1.0).abs() < 1e-9);
                 checked += 1;
             }
         }

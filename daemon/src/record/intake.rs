@@ -9,9 +9,12 @@ use std::sync::atomic::Ordering;
 use std::sync::mpsc::{SyncSender, TrySendError};
 use std::sync::Arc;
 
-use hde_shm_types::{pose_status, ActorPose, CropHeader, FrameHeader, PixelBox, CROP_TENSOR_LEN};
+use hde_shm_types::{
+    pose_status, ActorPose, CropHeader, Detections, FrameHeader, PixelBox, CROP_TENSOR_LEN,
+    MAX_DETECTIONS,
+};
 use hde_vision::context::{context_crop, context_square, ContextSquare, CONTEXT_SCALE};
-use hde_vision::crop::{tensor_to_rgb8, FrameView};
+use hde_vision::crop::{crop_to_vec, tensor_to_rgb8, BoxLimits, FrameView};
 
 use super::writer::Shared;
 
@@ -20,8 +23,10 @@ use super::writer::Shared;
 const FRAME_RING: usize = 12;
 /// At most this many bytes of frames are kept (large frames: fewer).
 const FRAME_RING_BYTES: usize = 96 << 20;
-/// Crops waiting for their pose at most.
+/// Crops waiting for their pose at most (with every actor recorded, two
+/// frames' worth of boxes besides).
 const PENDING: usize = 32;
+const PENDING_ALL: usize = PENDING + 2 * MAX_DETECTIONS;
 /// A crop waits for its pose until a frame this many frames newer arrived
 /// (the pose normally comes within a frame or two; raycast may be down).
 const POSE_WAIT_FRAMES: u64 = 30;
@@ -125,6 +130,10 @@ pub(crate) struct IntakeCounts {
     pub dropped_behind: u64,
     /// Crops recorded without a context crop (their frame was gone).
     pub context_missing: u64,
+    /// Boxes of the other actors (`--record-actors all`) not recorded:
+    /// their frame had left the ring, or the crop kernel refused the box
+    /// (too small, outside the frame), as the crop stage would.
+    pub others_missed: u64,
 }
 
 /// The port thread's state.
@@ -132,6 +141,9 @@ pub(crate) struct Intake {
     frames: VecDeque<HeldFrame>,
     spare: Vec<Vec<u8>>,
     pending: VecDeque<Job>,
+    pending_max: usize,
+    /// Cut the other actors' crops from the frame and their boxes.
+    limits: Option<BoxLimits>,
     poses: BTreeMap<u64, ActorPose>,
     newest_frame: u64,
     newest_pose: Option<u64>,
@@ -143,11 +155,25 @@ pub(crate) struct Intake {
 }
 
 impl Intake {
-    pub(crate) fn new(first_sequence: u32, shared: Arc<Shared>) -> Intake {
+    /// Records the chosen actor's crops (those infer gets) and, with
+    /// `others`, every other detected actor's, cut by the crop stage's
+    /// kernel within the same limits.
+    pub(crate) fn new(
+        first_sequence: u32,
+        shared: Arc<Shared>,
+        others: Option<BoxLimits>,
+    ) -> Intake {
+        let pending_max = if others.is_some() {
+            PENDING_ALL
+        } else {
+            PENDING
+        };
         Intake {
             frames: VecDeque::with_capacity(FRAME_RING),
             spare: Vec::new(),
-            pending: VecDeque::with_capacity(PENDING),
+            pending: VecDeque::with_capacity(pending_max),
+            pending_max,
+            limits: others,
             poses: BTreeMap::new(),
             newest_frame: 0,
             newest_pose: None,
@@ -211,7 +237,7 @@ impl Intake {
             self.shared.dropped_stopped.fetch_add(1, Ordering::Relaxed);
             return;
         }
-        if self.pending.len() >= PENDING {
+        if self.pending.len() >= self.pending_max {
             self.release_oldest(jobs);
         }
         let mut crop = Vec::new();
@@ -253,6 +279,51 @@ impl Intake {
                 pose: None,
             },
         });
+    }
+
+    /// A frame's boxes: with `--record-actors all`, every actor but the
+    /// chosen one (whose crop comes from the crop stage) is cut from the
+    /// held frame with the crop stage's kernel, and recorded like it.
+    pub(crate) fn detections(&mut self, d: &Detections, jobs: &SyncSender<Job>) {
+        let Some(limits) = self.limits else {
+            return;
+        };
+        let n = (d.count as usize).min(MAX_DETECTIONS);
+        let others = (0..n).filter(|&i| i as i64 != i64::from(d.actor_index));
+        let Some(f) = self.frames.iter().find(|f| f.seq == d.meta.seq) else {
+            self.counts.others_missed += others.count() as u64;
+            return;
+        };
+        let view = FrameView {
+            data: &f.rgb,
+            width: f.width,
+            height: f.height,
+            stride: f.width as usize * 3,
+        };
+        let mut cut = Vec::new();
+        for i in others {
+            let det = &d.boxes[i];
+            match crop_to_vec(&view, &det.rect, &limits) {
+                Ok((tensor, g)) => cut.push((
+                    CropHeader {
+                        meta: d.meta,
+                        source_box: det.rect,
+                        square_cx: g.cx,
+                        square_cy: g.cy,
+                        square_side: g.side,
+                        class: det.class,
+                        track_id: det.track_id,
+                        frame_width: f.width,
+                        frame_height: f.height,
+                    },
+                    tensor,
+                )),
+                Err(_) => self.counts.others_missed += 1,
+            }
+        }
+        for (h, tensor) in cut {
+            self.crop(&h, &tensor, jobs);
+        }
     }
 
     /// Hands on every crop whose pose arrived or will not come; all of them
@@ -372,7 +443,7 @@ mod tests {
     #[test]
     fn tracks_get_their_own_sequences_and_the_motion_of_their_own_previous_crop() {
         let shared = Arc::new(Shared::default());
-        let mut intake = Intake::new(7, shared.clone());
+        let mut intake = Intake::new(7, shared.clone(), None);
         let (tx, rx) = std::sync::mpsc::sync_channel(16);
         let t = vec![0.0f32; CROP_TENSOR_LEN];
         // Track 3 moves 10 px per frame; track 9 appears at frame 1.
@@ -399,7 +470,7 @@ mod tests {
     #[test]
     fn a_full_queue_drops_and_counts_without_numbering_the_crop() {
         let shared = Arc::new(Shared::default());
-        let mut intake = Intake::new(0, shared.clone());
+        let mut intake = Intake::new(0, shared.clone(), None);
         let (tx, rx) = std::sync::mpsc::sync_channel(1);
         let t = vec![0.0f32; CROP_TENSOR_LEN];
         for s in 0..3 {
@@ -423,7 +494,7 @@ mod tests {
     #[test]
     fn a_crop_waits_for_its_pose_and_takes_only_its_own_tracks() {
         let shared = Arc::new(Shared::default());
-        let mut intake = Intake::new(0, shared);
+        let mut intake = Intake::new(0, shared, None);
         let (tx, rx) = std::sync::mpsc::sync_channel(8);
         let t = vec![0.0f32; CROP_TENSOR_LEN];
         intake.crop(&header(5, 2, 0.0), &t, &tx);
@@ -456,5 +527,87 @@ mod tests {
         intake.release(&tx, false);
         let j: Vec<Job> = rx.try_iter().collect();
         assert_eq!(j[0].row.pose, None);
+    }
+
+    #[test]
+    fn every_other_actor_is_cut_by_the_crop_kernel_and_numbered_per_track() {
+        let shared = Arc::new(Shared::default());
+        let limits = BoxLimits::default();
+        let mut intake = Intake::new(0, shared, Some(limits));
+        let (tx, rx) = std::sync::mpsc::sync_channel(16);
+        // A 64x80 frame whose pixel (x, y) is (x, y, 200).
+        let (w, h) = (64u32, 80u32);
+        let mut data = vec![0u8; (w * h * 3) as usize];
+        for y in 0..h {
+            for x in 0..w {
+                let i = ((y * w + x) * 3) as usize;
+                data[i..i + 3].copy_from_slice(&[x as u8, y as u8, 200]);
+            }
+        }
+        let mut fh = FrameHeader {
+            width: w,
+            height: h,
+            stride: w * 3,
+            ..Default::default()
+        };
+        fh.meta.seq = 4;
+        intake.frame(&fh, &data);
+        let mut d = Detections {
+            count: 3,
+            actor_index: 1,
+            ..Default::default()
+        };
+        d.meta.seq = 4;
+        let boxes = [(0.0, 11), (30.0, 12), (40.0, 13)];
+        for (k, (x0, id)) in boxes.iter().enumerate() {
+            d.boxes[k].rect = header(4, *id, *x0).source_box;
+            d.boxes[k].track_id = *id;
+            d.boxes[k].class = 1;
+        }
+        // A box the kernel refuses (outside the frame) is counted.
+        d.count = 4;
+        d.boxes[3].rect = PixelBox {
+            x0: 100.0,
+            y0: 100.0,
+            x1: 120.0,
+            y1: 160.0,
+        };
+        d.boxes[3].track_id = 14;
+        intake.detections(&d, &tx);
+        intake.release(&tx, true);
+        let jobs: Vec<Job> = rx.try_iter().collect();
+        // The chosen actor (index 1, track 12) is left to the crop stage.
+        let ids: Vec<u64> = jobs.iter().map(|j| j.row.track_id).collect();
+        assert_eq!(ids, [11, 13]);
+        assert_eq!(intake.counts.others_missed, 1);
+        let view = FrameView {
+            data: &data,
+            width: w,
+            height: h,
+            stride: (w * 3) as usize,
+        };
+        for j in &jobs {
+            let (t, g) = crop_to_vec(&view, &j.row.source_box, &limits).unwrap();
+            let mut want = Vec::new();
+            tensor_to_rgb8(&t, &mut want);
+            assert_eq!(j.crop, want, "the crop stage's kernel, quantised");
+            assert_eq!(j.row.square, (g.cx, g.cy, g.side));
+            assert_eq!(j.row.frame_size, (w, h));
+            assert!(j.context.is_some(), "the frame was held");
+            assert_eq!(j.row.pose, None);
+        }
+        assert_eq!(
+            jobs.iter()
+                .map(|j| (j.sequence, j.frame))
+                .collect::<Vec<_>>(),
+            [(0, 0), (1, 0)]
+        );
+        // Without the option, boxes are ignored.
+        let shared = Arc::new(Shared::default());
+        let mut chosen_only = Intake::new(0, shared, None);
+        chosen_only.frame(&fh, &data);
+        chosen_only.detections(&d, &tx);
+        chosen_only.release(&tx, true);
+        assert_eq!(rx.try_iter().count(), 0);
     }
 }

@@ -10,6 +10,10 @@
 //! trainer stores crops), `context/<name>.png` (256², `hde_vision::context`),
 //! an unlabelled `index.csv` row, and a `tracks.csv` row (track id, seq,
 //! time, class, box, squares, the foot point's image motion, the pose).
+//! With `--record-actors all` it also subscribes to `detections` and cuts
+//! every other actor's crop from the frame with the crop stage's kernel
+//! (`hde_vision::crop::crop_into`, the same limits), so a busy scene gives
+//! a sequence per person, not only the one the planner follows.
 //!
 //! It never slows the pipeline: its subscriber queues overflow into its own
 //! losses (iceoryx2 safe overflow), the port thread copies frames, quantises
@@ -30,7 +34,7 @@ use std::time::{Duration, Instant};
 
 use hde_config::Config;
 use hde_shm_types::open;
-use hde_shm_types::{ActorPose, CropHeader, FrameHeader, ServiceNames};
+use hde_shm_types::{ActorPose, CropHeader, Detections, FrameHeader, ServiceNames};
 use iceoryx2::prelude::*;
 use tracing::{info, warn};
 
@@ -100,6 +104,34 @@ pub struct RecordOptions {
     pub dir: PathBuf,
     /// Stop recording after this many bytes written this session.
     pub max_bytes: u64,
+    /// Whose crops.
+    pub actors: RecordActors,
+}
+
+/// Whose crops are recorded (`--record-actors`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+pub enum RecordActors {
+    /// The chosen actor's: the crops infer gets, with their poses.
+    #[default]
+    Chosen,
+    /// Every detected actor's (the others' without a pose): training data
+    /// from a busy scene.
+    All,
+}
+
+impl RecordOptions {
+    /// The arguments of `hde record` that ask for these options.
+    pub fn helper_args(&self) -> Vec<std::ffi::OsString> {
+        let mut args: Vec<std::ffi::OsString> = vec![
+            self.dir.clone().into(),
+            "--max-mb".into(),
+            (self.max_bytes >> 20).to_string().into(),
+        ];
+        if self.actors == RecordActors::All {
+            args.extend(["--actors".into(), "all".into()]);
+        }
+        args
+    }
 }
 
 /// A session's counters: `recorded + dropped = crops_seen`.
@@ -123,6 +155,9 @@ pub struct RecordSummary {
     /// Recorded without a context crop (the frame had left the recorder's
     /// ring, or its box gave no square).
     pub context_missing: u64,
+    /// Other actors' boxes not recorded (`--record-actors all`: their
+    /// frame was gone, or the crop kernel refused the box).
+    pub others_missed: u64,
     /// Tracks (dataset sequences) started this session.
     pub tracks: u32,
     /// The first sequence number of this session.
@@ -149,6 +184,8 @@ struct Ports {
     frames: ipc::Input<[u8], FrameHeader>,
     crops: ipc::Input<[f32], CropHeader>,
     poses: ipc::Input<ActorPose, ()>,
+    /// With `--record-actors all`.
+    detections: Option<ipc::Input<Detections, ()>>,
 }
 
 impl Ports {
@@ -166,6 +203,13 @@ impl Ports {
         }
         while let Ok(Some(p)) = self.poses.sub.receive() {
             intake.pose(p.payload());
+        }
+        if let Some(d) = &self.detections {
+            d.drain_events();
+            while let Ok(Some(s)) = d.sub.receive() {
+                self.take_frames(intake);
+                intake.detections(s.payload(), jobs);
+            }
         }
     }
 
@@ -195,6 +239,14 @@ pub fn run(cfg: &Config, opts: &RecordOptions) -> Result<RecordSummary, RecordEr
         frames: ipc::input_slice::<u8, FrameHeader>(&node, &n.frames(), &open::FRAMES)?,
         crops: ipc::input_slice::<f32, CropHeader>(&node, &n.crops(), &open::CROPS)?,
         poses: ipc::input::<ActorPose, ()>(&node, &n.actor_pose(), &open::ACTOR_POSE)?,
+        detections: match opts.actors {
+            RecordActors::Chosen => None,
+            RecordActors::All => Some(ipc::input::<Detections, ()>(
+                &node,
+                &n.detections(),
+                &open::DETECTIONS,
+            )?),
+        },
     };
     let ws = WaitSetBuilder::new()
         .create::<Svc>()
@@ -205,14 +257,19 @@ pub fn run(cfg: &Config, opts: &RecordOptions) -> Result<RecordSummary, RecordEr
         .map_err(wse)?;
     let _g2 = ws.attach_notification(&ports.crops.listener).map_err(wse)?;
     let _g3 = ws.attach_notification(&ports.poses.listener).map_err(wse)?;
+    let _g4 = match &ports.detections {
+        Some(d) => Some(ws.attach_notification(&d.listener).map_err(wse)?),
+        None => None,
+    };
     let (tx, rx) = std::sync::mpsc::sync_channel::<Job>(QUEUE);
     let handle = std::thread::Builder::new()
         .name("record-writer".into())
         .spawn(move || writer.run(rx))
         .map_err(RecordError::Thread)?;
     crate::signals::accept_termination(&ws);
-    info!(dir = %dir.display(), first_sequence, max_mb = opts.max_bytes >> 20, "recording tracks");
-    let mut intake = Intake::new(first_sequence, shared.clone());
+    info!(dir = %dir.display(), first_sequence, max_mb = opts.max_bytes >> 20, actors = ?opts.actors, "recording tracks");
+    let others = (opts.actors == RecordActors::All).then(|| cfg.box_limits());
+    let mut intake = Intake::new(first_sequence, shared.clone(), others);
     loop {
         let go = crate::signals::wait_unless_stopped(&ws, Duration::from_millis(200))
             .map_err(|e| RecordError::WaitSet(Box::new(e)))?;
@@ -244,6 +301,7 @@ pub fn run(cfg: &Config, opts: &RecordOptions) -> Result<RecordSummary, RecordEr
         dropped_after_stop: after_stop,
         failed,
         context_missing: c.context_missing,
+        others_missed: c.others_missed,
         tracks: intake.tracks(),
         first_sequence,
         bytes: shared.bytes.load(Ordering::Relaxed),

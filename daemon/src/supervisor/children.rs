@@ -334,11 +334,19 @@ mod tests {
         for v in crate::notify::ENV_VARS {
             assert_eq!(env(&capture, v), Some(None), "{v} is removed");
         }
-        let record = l.helper_command(
-            "record",
-            &["runs/rec".into(), "--max-mb".into(), "64".into()],
-        );
+        let mut opts = crate::record::RecordOptions {
+            dir: "runs/rec".into(),
+            max_bytes: 64 << 20,
+            actors: crate::record::RecordActors::Chosen,
+        };
+        let record = l.helper_command("record", &opts.helper_args());
         assert_eq!(args(&record), ["record", "runs/rec", "--max-mb", "64"]);
+        opts.actors = crate::record::RecordActors::All;
+        let all = l.helper_command("record", &opts.helper_args());
+        assert_eq!(
+            args(&all),
+            ["record", "runs/rec", "--max-mb", "64", "--actors", "all"]
+        );
         assert_eq!(env(&record, CONFIG_ENV), Some(Some("[source]\n".into())));
         assert_eq!(env(&record, EPOCH_ENV), Some(None));
     }

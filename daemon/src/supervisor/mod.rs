@@ -121,9 +121,8 @@ pub struct RunOptions {
     /// Write annotated frames into this folder (`hde annotate`, a helper
     /// process that is not restarted).
     pub annotate: Option<PathBuf>,
-    /// Record tracks into this folder, at most this many MB (`hde record`,
-    /// a helper process like the annotator).
-    pub record: Option<(PathBuf, u64)>,
+    /// Record tracks (`hde record`, a helper process like the annotator).
+    pub record: Option<crate::record::RecordOptions>,
     /// Print the live line (at most once a second).
     pub live: bool,
 }
@@ -269,13 +268,8 @@ impl<'a> Supervisor<'a> {
         if let Some(dir) = &self.opts.annotate {
             wanted.push(("annotate", "annotator", vec![dir.into()]));
         }
-        if let Some((dir, max_mb)) = &self.opts.record {
-            let max_mb = max_mb.to_string().into();
-            wanted.push((
-                "record",
-                "recorder",
-                vec![dir.into(), "--max-mb".into(), max_mb],
-            ));
+        if let Some(r) = &self.opts.record {
+            wanted.push(("record", "recorder", r.helper_args()));
         }
         for (name, who, args) in wanted {
             let child = self.launcher.spawn_helper(name, &args)?;
