@@ -8,7 +8,7 @@ ORT_DIR    := .deps/onnxruntime
 ORT_LIB    := $(ORT_DIR)/libonnxruntime.so.1.31.1
 HDE        := target/release/hde
 
-.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall clean distclean
+.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall clean distclean python
 
 all: build
 
@@ -40,9 +40,28 @@ build: setup
 run: build
 	$(HDE) run
 
-## test: formatting, lints and the whole test suite
-test: build lint
+## python: the Python package hde_client (client/python: pyo3 + maturin over
+## hde-client) as an abi3 wheel in target/wheels, installed into the venv
+## .deps/python-venv with maturin and pytest pinned from PyPI
+## (client/python/requirements-test.txt)
+PY_VENV  := .deps/python-venv
+PY_STAMP := $(PY_VENV)/.hde-pins
+WHEELS   := target/wheels
+$(PY_STAMP): client/python/requirements-test.txt
+	$(PYTHON) -m venv $(PY_VENV)
+	$(PY_VENV)/bin/pip install -q -r $<
+	cp $< $@
+
+python: $(PY_STAMP)
+	rm -f $(WHEELS)/hde_client-*.whl
+	$(PY_VENV)/bin/maturin build --release -m client/python/Cargo.toml --out $(WHEELS)
+	$(PY_VENV)/bin/pip install -q --force-reinstall --no-deps $(WHEELS)/hde_client-*.whl
+
+## test: formatting, lints and the whole test suite (Rust, then the Python
+## package's pytest against a running pipeline)
+test: build lint python
 	$(CARGO) test --release --workspace
+	$(PY_VENV)/bin/pytest -q client/python/tests
 	$(CARGO) bench --workspace --no-run
 
 ## chaos: the chaos test with 50 random SIGKILLs at 60 fps (make test runs 6)

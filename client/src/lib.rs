@@ -35,6 +35,14 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFac
 
 pub use hde_shm_types::{pose_status, ActorPose as Pose};
 
+/// Keeps iceoryx2's own log (on stderr) to errors, unless `IOX2_LOG_LEVEL`
+/// says otherwise: without it iceoryx2 warns on every start that it found no
+/// config file, which a planner need not have. The Python and C bindings
+/// call it once; a Rust planner may.
+pub fn quiet_iceoryx2_log() {
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+}
+
 /// The client could not connect or read.
 #[derive(Debug, thiserror::Error)]
 pub enum ClientError {
