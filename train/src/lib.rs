@@ -13,11 +13,14 @@
 //!   its weights back for fine-tuning a shipped model;
 //! * [`widen`]: a trained network's weights copied into a wider one
 //!   (Net2WiderNet), the same function to start a wider training from;
+//! * [`label`]: labels for recorded tracks, from motion, a pose teacher and
+//!   by hand;
 //! * [`experiment`]: the label-efficiency experiment of the paper's Figure 4;
 //! * [`cli`]: flags shared by `hde-train` and the example programs.
 //!
-//! burn stays out of the daemon: this crate depends on the daemon's library
-//! (for the crop kernel and the ONNX Runtime path), never the other way.
+//! burn stays out of the daemon: this crate depends on the light libraries
+//! (`hde-vision` for the crop kernel and geometry, `hde-model` for ONNX
+//! Runtime, `hde-config` for a recording's camera), never the other way.
 
 pub mod cli;
 pub mod data;

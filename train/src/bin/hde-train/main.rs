@@ -37,11 +37,14 @@ enum Command {
         #[command(subcommand)]
         which: ExperimentCommand,
     },
-    /// Label a recording (`hde run --record-tracks DIR`) from the tracks'
-    /// motion: a crop whose actor walks gets the direction of its foot
-    /// point's image motion as θ_image (fixed cameras only). Writes the
-    /// labels into DIR/index.csv (keeping labels already there) and their
-    /// source into DIR/labels.csv.
+    /// Label a recording (`hde run --record-tracks DIR`): from the pose
+    /// teacher (--teacher pose), from the tracks' motion (--from-motion:
+    /// a walking actor faces where its foot point moves; fixed cameras)
+    /// and by hand (DIR/manual.csv or --manual). Per crop a hand label
+    /// wins, then the teacher's where it passes its rules and agrees with
+    /// the motion, then the motion's. Writes DIR/index.csv's labels
+    /// (labels already there that it did not write count as hand labels)
+    /// and every candidate with its verdict into DIR/labels.csv.
     Label(LabelArgs),
     /// Copy a trained model into a wider network that computes the same
     /// function (Net2WiderNet), to fine-tune a wider model from it instead
@@ -77,17 +80,61 @@ enum Command {
 
 #[derive(Args)]
 struct LabelArgs {
-    /// The recording folder (crops/, index.csv, tracks.csv).
+    /// The recording folder (crops/, context/, index.csv, tracks.csv,
+    /// sessions.jsonl).
     dir: PathBuf,
-    /// Label from the foot point's motion (the only labeller so far).
-    #[arg(long, required = true)]
+    /// Label from the foot point's motion (fixed cameras only).
+    #[arg(long, required_unless_present_any = ["teacher", "manual"])]
     from_motion: bool,
+    /// Label with a pose teacher: `pose` is MediaPipe BlazePose (full)
+    /// through tools/pose_teacher.py (`make teacher` installs it); its
+    /// answers are cached in DIR/teacher.jsonl.
+    #[arg(long, value_enum)]
+    teacher: Option<TeacherKind>,
+    /// Hand labels, a CSV with columns file,theta_image_deg (default:
+    /// DIR/manual.csv when it exists). They override every other label.
+    #[arg(long, value_name = "FILE")]
+    manual: Option<PathBuf>,
+    /// Keep at most K automatic labels per track, spread over it, the
+    /// surest of each stretch (to train with few labels, as the paper's
+    /// six per video); hand labels are all kept.
+    #[arg(long, value_name = "K")]
+    keep_per_track: Option<usize>,
     /// Slowest motion labelled, box heights per second.
     #[arg(long, default_value_t = 0.25)]
     min_speed: f64,
-    /// Crops on each side whose velocities are averaged.
-    #[arg(long, default_value_t = 2)]
-    half_window: usize,
+    /// Seconds on each side of a crop whose foot velocities are averaged
+    /// (a stride, two steps, takes about a second: the bob of each step
+    /// averages out).
+    #[arg(long, default_value_t = 0.5)]
+    half_window_s: f64,
+    /// Least pose presence of a teacher label.
+    #[arg(long, default_value_t = 0.5)]
+    min_presence: f64,
+    /// Least visibility of each shoulder and hip of a teacher label.
+    #[arg(long, default_value_t = 0.5)]
+    min_visibility: f64,
+    /// Use teacher labels whose mirrored crop disagrees too (by default
+    /// they are rejected: the teacher's front/back flips show that way).
+    #[arg(long)]
+    no_mirror_check: bool,
+    /// Teacher and motion further apart than this many degrees: neither
+    /// label is used.
+    #[arg(long, default_value_t = 45.0)]
+    max_disagreement_deg: f64,
+    /// The teacher's Python interpreter.
+    #[arg(long, default_value = ".deps/teacher/venv/bin/python")]
+    teacher_python: PathBuf,
+    /// The teacher's model.
+    #[arg(long, default_value = ".deps/teacher/pose_landmark_full.tflite")]
+    teacher_model: PathBuf,
+}
+
+/// The pose teachers `label --teacher` knows.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+enum TeacherKind {
+    /// MediaPipe BlazePose (full), 3-D world landmarks.
+    Pose,
 }
 
 #[derive(Args)]
@@ -230,22 +277,69 @@ fn gen(a: GenArgs) -> Result<()> {
 }
 
 fn label(a: LabelArgs) -> Result<()> {
-    use hde_train::label::{motion_labels, read_tracks, write_labels, MotionRule};
-    // clap requires --from-motion: the only labeller so far.
-    debug_assert!(a.from_motion);
-    let rule = MotionRule {
-        half_window: a.half_window,
-        min_speed: a.min_speed,
+    use hde_train::label::{self, teacher, ChoiceRule, MotionRule};
+    let rows = label::read_tracks(&a.dir.join("tracks.csv"))?;
+    let motion = if a.from_motion {
+        let rule = MotionRule {
+            half_window_s: a.half_window_s,
+            min_speed: a.min_speed,
+        };
+        label::motion_labels(&rows, &rule)
+    } else {
+        Default::default()
     };
-    let rows = read_tracks(&a.dir.join("tracks.csv"))?;
-    let labels = motion_labels(&rows, &rule);
-    let set = write_labels(&a.dir, &labels)?;
+    let teacher = match a.teacher {
+        Some(TeacherKind::Pose) => {
+            let cmd = teacher::TeacherCommand {
+                python: a.teacher_python.clone(),
+                model: a.teacher_model.clone(),
+                ..Default::default()
+            };
+            let answers = teacher::ask(&a.dir, &rows, &cmd)?;
+            let cameras = teacher::Cameras::read(&a.dir)?;
+            let rule = teacher::TeacherRule {
+                min_presence: a.min_presence,
+                min_visibility: a.min_visibility,
+                require_mirror: !a.no_mirror_check,
+                ..Default::default()
+            };
+            teacher::teacher_labels(&rows, &answers, &cameras, &rule)
+        }
+        None => Default::default(),
+    };
+    let mut manual = label::hand_labels_in_index(&a.dir)?;
+    let manual_file = a.manual.clone().or_else(|| {
+        let p = a.dir.join(label::MANUAL);
+        p.exists().then_some(p)
+    });
+    if let Some(p) = &manual_file {
+        manual.extend(label::read_manual(p).with_context(|| format!("--manual {}", p.display()))?);
+    }
+    let rule = ChoiceRule {
+        max_disagreement: a.max_disagreement_deg.to_radians(),
+        keep_per_track: a.keep_per_track,
+    };
+    let decisions = label::choose(&rows, &manual, &teacher, &motion, &rule);
+    let counts = label::write_labels(&a.dir, &decisions)?;
+    let rejected = teacher.values().filter(|c| c.rejected).count();
+    let labelled: usize = counts.values().sum();
+    let by: Vec<String> = counts
+        .iter()
+        .map(|(s, n)| format!("{n} {}", s.name()))
+        .collect();
     eprintln!(
-        "{} of {} crops move faster than {} box heights/s: {set} new labels in {}",
-        labels.len(),
+        "{labelled} of {} crops labelled ({}); teacher: {} answers, {rejected} rejected; \
+         motion: {} crops fast enough; written to {} and {}",
         rows.len(),
-        a.min_speed,
-        a.dir.join("index.csv").display()
+        if by.is_empty() {
+            "none".into()
+        } else {
+            by.join(", ")
+        },
+        teacher.len(),
+        motion.len(),
+        a.dir.join("index.csv").display(),
+        a.dir.join(label::LABELS).display()
     );
     Ok(())
 }

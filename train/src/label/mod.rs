@@ -1,0 +1,718 @@
+//! Labels for recorded tracks (`hde run --record-tracks`): from the
+//! actor's motion ([`motion`], the paper's semi-automatic labels), from a
+//! pose teacher ([`teacher`]) and by hand (`--manual`), combined per crop
+//! into the dataset's `index.csv` with every candidate and its verdict in
+//! `labels.csv`.
+//!
+//! Which label a crop gets ([`choose`]): a hand label if it has one;
+//! otherwise the teacher's, when it passed the teacher's rules and, where
+//! the actor walks, agrees with the motion within `max_disagreement`
+//! (disagreeing, neither is used: one of them is wrong and nothing says
+//! which); otherwise the motion's. `keep_per_track` then keeps at most K
+//! automatic labels per track, spread over it, the surest of each stretch
+//! (the paper's few labels per video; hand labels are always kept).
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::f64::consts::PI;
+use std::path::{Path, PathBuf};
+
+pub mod motion;
+pub mod teacher;
+
+pub use motion::{motion_labels, MotionRule};
+
+/// Hand labels: `file,theta_image_deg` (more columns, e.g. who and when,
+/// are kept by their writer and ignored here).
+pub const MANUAL: &str = "manual.csv";
+/// Every candidate label and its verdict.
+pub const LABELS: &str = "labels.csv";
+
+/// Labelling a recording failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LabelError {
+    /// A file could not be read or written.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file is not what `hde record` (or the labeller) writes.
+    #[error("{path}:{line}: {message}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+    /// The pose teacher could not be run.
+    #[error("{0}")]
+    Teacher(String),
+}
+
+pub(crate) fn io_err(path: &Path, source: std::io::Error) -> LabelError {
+    LabelError::Io {
+        path: path.to_owned(),
+        source,
+    }
+}
+
+/// One recorded crop, from `tracks.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrackRow {
+    /// The crop's file, relative to the recording (`crops/…png`).
+    pub file: String,
+    /// Dataset sequence (one per track).
+    pub sequence: u32,
+    /// Index within the sequence.
+    pub frame: u32,
+    /// The detector's box `[x0, y0, x1, y1]`, frame pixels.
+    pub bbox: [f64; 4],
+    /// The frame's width and height.
+    pub frame_size: (u32, u32),
+    /// The context crop (`context/…png`), if one was recorded.
+    pub context_file: Option<String>,
+    /// Foot point's image velocity, px/s (none for a track's first crop).
+    pub foot_velocity: Option<(f64, f64)>,
+    /// Capture time, seconds (from `capture_ns`, when the file has it).
+    pub time_s: Option<f64>,
+}
+
+impl TrackRow {
+    /// Box height, pixels.
+    pub fn box_height(&self) -> f64 {
+        self.bbox[3] - self.bbox[1]
+    }
+}
+
+/// Reads `tracks.csv` of a recording.
+pub fn read_tracks(path: &Path) -> Result<Vec<TrackRow>, LabelError> {
+    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    let bad = |line: usize, message: String| LabelError::Format {
+        path: path.to_owned(),
+        line,
+        message,
+    };
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| *h == name)
+            .ok_or_else(|| bad(1, format!("no column `{name}`")))
+    };
+    let (file, sequence, frame) = (col("file")?, col("sequence")?, col("frame")?);
+    let corners = [
+        col("box_x0")?,
+        col("box_y0")?,
+        col("box_x1")?,
+        col("box_y1")?,
+    ];
+    let (vx, vy) = (col("foot_vx_px_s")?, col("foot_vy_px_s")?);
+    let (fw, fh) = (col("frame_width")?, col("frame_height")?);
+    let context = col("context_file")?;
+    let time = header.iter().position(|h| *h == "capture_ns");
+    let mut rows = Vec::new();
+    for (i, l) in lines.enumerate() {
+        if l.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = l.split(',').collect();
+        let get = |k: usize| f.get(k).copied().unwrap_or_default();
+        let num = |k: usize| {
+            get(k).parse::<f64>().map_err(|_| {
+                bad(
+                    i + 2,
+                    format!("`{}` is {:?}, not a number", header[k], get(k)),
+                )
+            })
+        };
+        let index = |k: usize| {
+            get(k).parse::<u32>().map_err(|_| {
+                bad(
+                    i + 2,
+                    format!("`{}` is {:?}, not an index", header[k], get(k)),
+                )
+            })
+        };
+        let velocity = match (get(vx), get(vy)) {
+            ("", _) | (_, "") => None,
+            _ => Some((num(vx)?, num(vy)?)),
+        };
+        rows.push(TrackRow {
+            file: get(file).to_owned(),
+            sequence: index(sequence)?,
+            frame: index(frame)?,
+            bbox: [
+                num(corners[0])?,
+                num(corners[1])?,
+                num(corners[2])?,
+                num(corners[3])?,
+            ],
+            frame_size: (index(fw)?, index(fh)?),
+            context_file: Some(get(context))
+                .filter(|c| !c.is_empty())
+                .map(str::to_owned),
+            foot_velocity: velocity,
+            time_s: time
+                .and_then(|k| get(k).parse::<u64>().ok())
+                .map(|ns| ns as f64 * 1e-9),
+        });
+    }
+    Ok(rows)
+}
+
+/// One labeller's label for one crop.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Candidate {
+    /// θ_image, radians (NaN when the labeller had none to give).
+    pub theta_image: f64,
+    /// 0–1: how sure the labeller is (teacher: presence × the least torso
+    /// visibility; motion: the speed; hand: 1).
+    pub confidence: f64,
+    /// Why it was rejected, or what it rests on.
+    pub note: String,
+    /// Failed its labeller's own rules.
+    pub rejected: bool,
+}
+
+/// Where a label comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Source {
+    /// Set by hand (`manual.csv`, `--manual`, or a label already in
+    /// `index.csv` that the labeller did not write).
+    Manual,
+    /// The pose teacher.
+    Teacher,
+    /// The foot point's motion.
+    Motion,
+}
+
+impl Source {
+    /// The name in `labels.csv`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Source::Manual => "manual",
+            Source::Teacher => "teacher",
+            Source::Motion => "motion",
+        }
+    }
+}
+
+/// How the candidates become a crop's label.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChoiceRule {
+    /// Teacher and motion further apart than this (radians): neither is
+    /// used.
+    pub max_disagreement: f64,
+    /// At most this many automatic labels per track.
+    pub keep_per_track: Option<usize>,
+}
+
+impl Default for ChoiceRule {
+    fn default() -> Self {
+        ChoiceRule {
+            max_disagreement: PI / 4.0,
+            keep_per_track: None,
+        }
+    }
+}
+
+/// A crop's candidates and the label chosen.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    /// The crop's file.
+    pub file: String,
+    /// Its sequence.
+    pub sequence: u32,
+    /// Its frame.
+    pub frame: u32,
+    /// Every candidate with its verdict (`used`, `rejected: …`,
+    /// `overridden`, `disagrees: …`, `dropped: keep-per-track`).
+    pub candidates: Vec<(Source, Candidate, String)>,
+    /// The label: its source and θ_image.
+    pub label: Option<(Source, f64)>,
+}
+
+/// The signed difference `a − b` wrapped into (−π, π].
+pub fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(2.0 * PI);
+    if d > PI {
+        d - 2.0 * PI
+    } else {
+        d
+    }
+}
+
+/// The label of every row, by the rules in the module's docs.
+pub fn choose(
+    rows: &[TrackRow],
+    manual: &BTreeMap<String, f64>,
+    teacher: &BTreeMap<String, Candidate>,
+    motion: &BTreeMap<String, Candidate>,
+    rule: &ChoiceRule,
+) -> Vec<Decision> {
+    let mut out: Vec<Decision> = rows
+        .iter()
+        .map(|r| {
+            let mut cands: Vec<(Source, Candidate, String)> = Vec::new();
+            if let Some(&t) = manual.get(&r.file) {
+                let c = Candidate {
+                    theta_image: t,
+                    confidence: 1.0,
+                    note: String::new(),
+                    rejected: false,
+                };
+                cands.push((Source::Manual, c, String::new()));
+            }
+            for (s, m) in [(Source::Teacher, teacher), (Source::Motion, motion)] {
+                if let Some(c) = m.get(&r.file) {
+                    let verdict = if c.rejected {
+                        format!("rejected: {}", c.note)
+                    } else {
+                        String::new()
+                    };
+                    cands.push((s, c.clone(), verdict));
+                }
+            }
+            let usable: Vec<usize> = (0..cands.len())
+                .filter(|&i| cands[i].2.is_empty())
+                .collect();
+            let (t, m) = (
+                usable.iter().find(|&&i| cands[i].0 == Source::Teacher),
+                usable.iter().find(|&&i| cands[i].0 == Source::Motion),
+            );
+            let hand = cands.first().is_some_and(|c| c.0 == Source::Manual);
+            if let (Some(&t), Some(&m), false) = (t, m, hand) {
+                let d = angle_diff(cands[t].1.theta_image, cands[m].1.theta_image);
+                if d.abs() > rule.max_disagreement {
+                    let v = format!(
+                        "disagrees: teacher and motion {:.0}° apart",
+                        d.to_degrees().abs()
+                    );
+                    cands[t].2 = v.clone();
+                    cands[m].2 = v;
+                }
+            }
+            let chosen = (0..cands.len()).find(|&i| cands[i].2.is_empty());
+            for (i, c) in cands.iter_mut().enumerate() {
+                if c.2.is_empty() {
+                    c.2 = if Some(i) == chosen {
+                        "used"
+                    } else {
+                        "overridden"
+                    }
+                    .into();
+                }
+            }
+            Decision {
+                file: r.file.clone(),
+                sequence: r.sequence,
+                frame: r.frame,
+                label: chosen.map(|i| (cands[i].0, cands[i].1.theta_image)),
+                candidates: cands,
+            }
+        })
+        .collect();
+    if let Some(k) = rule.keep_per_track {
+        keep_per_track(&mut out, k);
+    }
+    out
+}
+
+/// Keeps at most `k` automatic labels per sequence: the sequence's labelled
+/// crops (in frame order) cut into `k` equal stretches, the most confident
+/// of each kept. Hand labels stay and count towards nothing.
+fn keep_per_track(decisions: &mut [Decision], k: usize) {
+    let mut by_seq: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
+    for (i, d) in decisions.iter().enumerate() {
+        if matches!(d.label, Some((s, _)) if s != Source::Manual) {
+            by_seq.entry(d.sequence).or_default().push(i);
+        }
+    }
+    let confidence = |d: &Decision| {
+        d.candidates
+            .iter()
+            .find(|c| c.2 == "used")
+            .map_or(0.0, |c| c.1.confidence)
+    };
+    for mut idx in by_seq.into_values() {
+        idx.sort_by_key(|&i| decisions[i].frame);
+        let n = idx.len();
+        let mut keep = BTreeSet::new();
+        for s in 0..k.min(n) {
+            let stretch = &idx[s * n / k.min(n)..(s + 1) * n / k.min(n)];
+            let best = stretch
+                .iter()
+                .copied()
+                .max_by(|&a, &b| confidence(&decisions[a]).total_cmp(&confidence(&decisions[b])));
+            keep.extend(best);
+        }
+        for i in idx {
+            if !keep.contains(&i) {
+                let d = &mut decisions[i];
+                d.label = None;
+                for c in &mut d.candidates {
+                    if c.2 == "used" {
+                        c.2 = "dropped: keep-per-track".into();
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Reads hand labels: a CSV with a header naming `file` and
+/// `theta_image_deg` (θ_image in degrees, 0 = facing image right,
+/// counter-clockwise on screen); a row whose angle is empty clears nothing
+/// and is skipped.
+pub fn read_manual(path: &Path) -> Result<BTreeMap<String, f64>, LabelError> {
+    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    let bad = |line: usize, message: String| LabelError::Format {
+        path: path.to_owned(),
+        line,
+        message,
+    };
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
+    let col = |name: &str| {
+        header.iter().position(|h| h.trim() == name).ok_or_else(|| {
+            bad(
+                1,
+                format!("no column `{name}` (expected file,theta_image_deg)"),
+            )
+        })
+    };
+    let (file, deg) = (col("file")?, col("theta_image_deg")?);
+    let mut out = BTreeMap::new();
+    for (i, l) in lines.enumerate() {
+        let f: Vec<&str> = l.split(',').map(str::trim).collect();
+        let (Some(name), Some(v)) = (f.get(file), f.get(deg)) else {
+            continue;
+        };
+        if name.is_empty() || v.is_empty() {
+            continue;
+        }
+        let d: f64 = v
+            .parse()
+            .ok()
+            .filter(|d: &f64| d.is_finite())
+            .ok_or_else(|| bad(i + 2, format!("`theta_image_deg` is {v:?}, not an angle")))?;
+        out.insert((*name).to_owned(), angle_diff(d.to_radians(), 0.0));
+    }
+    Ok(out)
+}
+
+/// Labels already in `index.csv` that the labeller did not write (no
+/// `used` row of `labels.csv` gives them): hand labels, kept as such.
+pub fn hand_labels_in_index(dir: &Path) -> Result<BTreeMap<String, f64>, LabelError> {
+    let index = dir.join("index.csv");
+    let text = std::fs::read_to_string(&index).map_err(|e| io_err(&index, e))?;
+    let mut written = BTreeMap::new();
+    if let Ok(prev) = std::fs::read_to_string(dir.join(LABELS)) {
+        for l in prev.lines().skip(1) {
+            let f: Vec<&str> = l.split(',').collect();
+            let auto = f.get(3).is_some_and(|s| *s != Source::Manual.name());
+            if let (Some(file), Some(t), Some("used"), true) =
+                (f.first(), f.get(4), f.get(6).copied(), auto)
+            {
+                written.insert(file.to_string(), t.to_string());
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    for (i, l) in text.lines().enumerate().skip(1) {
+        let f: Vec<&str> = l.split(',').collect();
+        let (Some(file), Some(t)) = (f.first(), f.get(4)) else {
+            continue;
+        };
+        if t.is_empty() || written.get(*file).is_some_and(|w| w == t) {
+            continue;
+        }
+        let theta: f64 = t.parse().map_err(|_| LabelError::Format {
+            path: index.clone(),
+            line: i + 1,
+            message: format!("`theta_image` is {t:?}, not a number"),
+        })?;
+        out.insert(file.to_string(), theta);
+    }
+    Ok(out)
+}
+
+/// Writes the decisions: `index.csv`'s `theta_image` column (every row's
+/// chosen label, or empty) and `labels.csv` (every candidate with its
+/// verdict), both atomically (`.part` + rename). Returns how many rows are
+/// labelled per source.
+pub fn write_labels(
+    dir: &Path,
+    decisions: &[Decision],
+) -> Result<BTreeMap<Source, usize>, LabelError> {
+    let index = dir.join("index.csv");
+    let text = std::fs::read_to_string(&index).map_err(|e| io_err(&index, e))?;
+    let by_file: BTreeMap<&str, &Decision> =
+        decisions.iter().map(|d| (d.file.as_str(), d)).collect();
+    let mut out = String::with_capacity(text.len() + 16 * decisions.len());
+    let mut counts = BTreeMap::new();
+    for (i, line) in text.lines().enumerate() {
+        let mut f: Vec<String> = line.split(',').map(str::to_owned).collect();
+        if i > 0 && f.len() == 5 {
+            if let Some(d) = by_file.get(f[0].as_str()) {
+                f[4] = match d.label {
+                    Some((s, t)) => {
+                        *counts.entry(s).or_insert(0) += 1;
+                        theta_text(t)
+                    }
+                    None => String::new(),
+                };
+            }
+        }
+        out.push_str(&f.join(","));
+        out.push('\n');
+    }
+    let mut provenance =
+        String::from("file,sequence,frame,source,theta_image,confidence,verdict,note\n");
+    for d in decisions {
+        for (s, c, verdict) in &d.candidates {
+            let theta = if c.theta_image.is_finite() {
+                theta_text(c.theta_image)
+            } else {
+                String::new()
+            };
+            provenance.push_str(&format!(
+                "{},{},{},{},{theta},{:.3},{verdict},{}\n",
+                d.file,
+                d.sequence,
+                d.frame,
+                s.name(),
+                c.confidence,
+                c.note.replace(',', ";")
+            ));
+        }
+    }
+    replace(&index, &out)?;
+    replace(&dir.join(LABELS), &provenance)?;
+    Ok(counts)
+}
+
+/// θ in `index.csv`'s format (4 decimals, no negative zero).
+fn theta_text(t: f64) -> String {
+    let s = format!("{t:.4}");
+    if s == "-0.0000" {
+        "0.0000".into()
+    } else {
+        s
+    }
+}
+
+fn replace(path: &Path, text: &str) -> Result<(), LabelError> {
+    let part = path.with_extension("csv.part");
+    std::fs::write(&part, text).map_err(|e| io_err(path, e))?;
+    std::fs::rename(&part, path).map_err(|e| io_err(path, e))
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+
+    /// A scripted track: `steps` of (frames, image velocity px/s) with a
+    /// 100 px box.
+    pub(crate) fn scripted(sequence: u32, steps: &[(u32, (f64, f64))]) -> Vec<TrackRow> {
+        let mut rows = Vec::new();
+        for &(n, v) in steps {
+            for _ in 0..n {
+                let frame = rows.len() as u32;
+                rows.push(TrackRow {
+                    file: format!("crops/s{sequence:05}_f{frame:05}.png"),
+                    sequence,
+                    frame,
+                    bbox: [0.0, 0.0, 40.0, 100.0],
+                    frame_size: (640, 480),
+                    context_file: None,
+                    foot_velocity: (frame > 0).then_some(v),
+                    time_s: Some(0.1 * frame as f64),
+                });
+            }
+        }
+        rows
+    }
+
+    /// A fresh folder for one test.
+    pub(crate) fn recording(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("hde-label-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
+    fn cand(theta_deg: f64, confidence: f64, rejected: bool) -> Candidate {
+        Candidate {
+            theta_image: theta_deg.to_radians(),
+            confidence,
+            note: if rejected { "presence 0.10 < 0.5" } else { "" }.into(),
+            rejected,
+        }
+    }
+
+    #[test]
+    fn hand_beats_teacher_beats_motion_and_a_disagreement_uses_neither() {
+        let rows = scripted(0, &[(5, (10.0, 0.0))]);
+        let f = |k: usize| rows[k].file.clone();
+        let manual = BTreeMap::from([(f(0), 1.0)]);
+        let teacher = BTreeMap::from([
+            (f(0), cand(10.0, 0.9, false)),
+            (f(1), cand(10.0, 0.9, false)),
+            (f(2), cand(100.0, 0.9, false)),
+            (f(3), cand(100.0, 0.1, true)),
+        ]);
+        let motion = BTreeMap::from([
+            (f(1), cand(30.0, 0.5, false)),
+            (f(2), cand(0.0, 0.5, false)),
+            (f(3), cand(-20.0, 0.5, false)),
+        ]);
+        let d = choose(&rows, &manual, &teacher, &motion, &ChoiceRule::default());
+        let label = |k: usize| {
+            d[k].label
+                .map(|(s, t)| (s, (t.to_degrees() * 10.0).round() / 10.0))
+        };
+        assert_eq!(label(0), Some((Source::Manual, 57.3)));
+        assert_eq!(label(1), Some((Source::Teacher, 10.0)), "20° apart: agree");
+        assert_eq!(label(2), None, "100° apart: neither");
+        assert!(d[2].candidates.iter().all(|c| c.2.starts_with("disagrees")));
+        assert_eq!(label(3), Some((Source::Motion, -20.0)), "teacher rejected");
+        assert!(d[3].candidates[0].2.starts_with("rejected: presence"));
+        assert_eq!(label(4), None);
+        assert_eq!(d[0].candidates[1].2, "overridden");
+    }
+
+    #[test]
+    fn keep_per_track_keeps_the_surest_of_each_stretch_and_every_hand_label() {
+        let rows = scripted(0, &[(9, (10.0, 0.0))]);
+        let conf = [0.1, 0.9, 0.2, 0.3, 0.2, 0.8, 0.5, 0.4, 0.6];
+        let teacher: BTreeMap<_, _> = rows
+            .iter()
+            .zip(conf)
+            .map(|(r, c)| (r.file.clone(), cand(0.0, c, false)))
+            .collect();
+        let manual = BTreeMap::from([(rows[3].file.clone(), 0.5)]);
+        let rule = ChoiceRule {
+            keep_per_track: Some(2),
+            ..ChoiceRule::default()
+        };
+        let d = choose(&rows, &manual, &teacher, &BTreeMap::new(), &rule);
+        let kept: Vec<u32> = d
+            .iter()
+            .filter(|d| d.label.is_some())
+            .map(|d| d.frame)
+            .collect();
+        // Automatic labels of frames 0-2,4-8 in two stretches (0,1,2,4 and
+        // 5,6,7,8): 1 and 5; the hand label at 3 stays.
+        assert_eq!(kept, [1, 3, 5]);
+        assert_eq!(d[0].candidates[0].2, "dropped: keep-per-track");
+    }
+
+    #[test]
+    fn a_recording_is_labelled_in_place_keeping_hand_labels() {
+        let dir = recording("in-place");
+        let tracks = "file,sequence,frame,track_id,seq,capture_ns,class,box_x0,box_y0,box_x1,box_y1,frame_width,frame_height,context_file,foot_vx_px_s,foot_vy_px_s\n\
+                      crops/s00000_f00000.png,0,0,7,10,0,person,0,0,40,100,640,480,,,\n\
+                      crops/s00000_f00001.png,0,1,7,11,0,person,2,0,42,100,640,480,context/s00000_f00001.png,60.00,0.00\n\
+                      crops/s00000_f00002.png,0,2,7,12,0,person,4,0,44,100,640,480,,60.00,0.00\n";
+        std::fs::write(dir.join("tracks.csv"), tracks).unwrap();
+        std::fs::write(
+            dir.join("index.csv"),
+            "file,sequence,frame,class,theta_image\n\
+             crops/s00000_f00000.png,0,0,person,\n\
+             crops/s00000_f00001.png,0,1,person,1.0000\n\
+             crops/s00000_f00002.png,0,2,person,\n",
+        )
+        .unwrap();
+        let rows = read_tracks(&dir.join("tracks.csv")).unwrap();
+        assert_eq!(
+            rows[1].context_file.as_deref(),
+            Some("context/s00000_f00001.png")
+        );
+        assert_eq!(rows[2].bbox, [4.0, 0.0, 44.0, 100.0]);
+        let motion = motion_labels(&rows, &MotionRule::default());
+        assert_eq!(
+            motion.len(),
+            3,
+            "the first crop borrows its neighbours' motion"
+        );
+        let run = |dir: &Path| {
+            let hand = hand_labels_in_index(dir).unwrap();
+            let d = choose(
+                &rows,
+                &hand,
+                &BTreeMap::new(),
+                &motion,
+                &ChoiceRule::default(),
+            );
+            write_labels(dir, &d).unwrap()
+        };
+        let counts = run(&dir);
+        assert_eq!(counts[&Source::Motion], 2);
+        assert_eq!(counts[&Source::Manual], 1);
+        let index = std::fs::read_to_string(dir.join("index.csv")).unwrap();
+        let want = "file,sequence,frame,class,theta_image\n\
+             crops/s00000_f00000.png,0,0,person,0.0000\n\
+             crops/s00000_f00001.png,0,1,person,1.0000\n\
+             crops/s00000_f00002.png,0,2,person,0.0000\n";
+        assert_eq!(index, want);
+        let provenance = std::fs::read_to_string(dir.join(LABELS)).unwrap();
+        assert!(
+            provenance.contains("crops/s00000_f00002.png,0,2,motion,0.0000,0.600,used,speed 0.600"),
+            "{provenance}"
+        );
+        assert!(provenance.contains("crops/s00000_f00001.png,0,1,manual,1.0000,1.000,used"));
+        // Again: the labeller's own labels are not taken for hand labels.
+        run(&dir);
+        assert_eq!(
+            std::fs::read_to_string(dir.join("index.csv")).unwrap(),
+            want
+        );
+        assert_eq!(hand_labels_in_index(&dir).unwrap().len(), 1);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn hand_labels_are_degrees_and_a_bad_angle_is_named() {
+        let dir = recording("manual");
+        let p = dir.join(MANUAL);
+        std::fs::write(
+            &p,
+            "file,theta_image_deg,who\na.png,90,me\nb.png,,me\nc.png,270,me\n",
+        )
+        .unwrap();
+        let m = read_manual(&p).unwrap();
+        assert!((m["a.png"] - PI / 2.0).abs() < 1e-12);
+        assert!(
+            (m["c.png"] + PI / 2.0).abs() < 1e-12,
+            "wrapped into (-180, 180]"
+        );
+        assert!(!m.contains_key("b.png"));
+        std::fs::write(&p, "file,theta_image_deg\na.png,north\n").unwrap();
+        let e = read_manual(&p).unwrap_err().to_string();
+        assert!(e.contains(":2: `theta_image_deg` is \"north\""), "{e}");
+        std::fs::write(&p, "file,theta\n").unwrap();
+        assert!(read_manual(&p)
+            .unwrap_err()
+            .to_string()
+            .contains("no column `theta_image_deg`"));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_tracks_file_without_its_columns_is_refused_by_name() {
+        let dir = recording("bad");
+        std::fs::write(dir.join("tracks.csv"), "file,sequence\nx,0\n").unwrap();
+        let e = read_tracks(&dir.join("tracks.csv"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("no column `frame`"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
