@@ -222,6 +222,7 @@ mod tests {
             class,
             sequence,
             frame: 0,
+            source: 0,
         }
     }
 

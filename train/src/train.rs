@@ -4,6 +4,7 @@
 //! state) allow resuming; batches are a function of (seed, iteration), so a
 //! resumed run sees the same data as an uninterrupted one.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -60,6 +61,15 @@ pub struct TrainConfig {
     /// checkpoint, so the run says what it was fine-tuned from.
     #[serde(default)]
     pub init: Option<PathBuf>,
+    /// Relative weights of the training folders (in `--data` order) for
+    /// both the labeled draws and the unlabeled sequences; empty: every
+    /// crop (and every window) alike, whatever its folder.
+    #[serde(default)]
+    pub mix: Vec<f64>,
+    /// Augment as real footage needs ([`Augment::random_real`]: grey,
+    /// blur, wider contrast).
+    #[serde(default)]
+    pub augment_real: bool,
 }
 
 impl Default for TrainConfig {
@@ -80,6 +90,8 @@ impl Default for TrainConfig {
             freeze_batch_norm: false,
             balance_classes: false,
             init: None,
+            mix: Vec::new(),
+            augment_real: false,
         }
     }
 }
@@ -135,40 +147,128 @@ pub enum TrainError {
 /// ```
 #[derive(Debug, Clone)]
 pub struct LabeledSampler {
-    /// Crop indices, one group per class (one group when not balanced).
-    groups: Vec<Vec<usize>>,
+    /// Per training folder, its weight and its crop indices, one group per
+    /// class (one group when not balanced).
+    sources: Vec<(f64, Vec<Vec<usize>>)>,
 }
 
 impl LabeledSampler {
     /// A sampler over `(crop index, class)` pairs.
     pub fn new(labeled: Vec<(usize, Class)>, balance_classes: bool) -> LabeledSampler {
-        if !balance_classes {
-            let all: Vec<usize> = labeled.into_iter().map(|(i, _)| i).collect();
-            let groups = if all.is_empty() { vec![] } else { vec![all] };
-            return LabeledSampler { groups };
+        let labeled = labeled.into_iter().map(|(i, c)| (i, c, 0)).collect();
+        LabeledSampler::with_mix(labeled, balance_classes, &[])
+    }
+
+    /// A sampler over `(crop index, class, folder)`: a folder first, by the
+    /// weights in `mix` (empty: by its share of the crops), then a class
+    /// (balanced) and a crop. Folders without a weight in a non-empty
+    /// `mix` are never drawn.
+    pub fn with_mix(
+        labeled: Vec<(usize, Class, u16)>,
+        balance_classes: bool,
+        mix: &[f64],
+    ) -> LabeledSampler {
+        let mut by_source: BTreeMap<u16, BTreeMap<Class, Vec<usize>>> = BTreeMap::new();
+        for (i, c, s) in labeled {
+            let class = if balance_classes { c } else { 0 };
+            by_source
+                .entry(s)
+                .or_default()
+                .entry(class)
+                .or_default()
+                .push(i);
         }
-        let mut by_class: std::collections::BTreeMap<Class, Vec<usize>> = Default::default();
-        for (i, c) in labeled {
-            by_class.entry(c).or_default().push(i);
-        }
-        LabeledSampler {
-            groups: by_class.into_values().collect(),
-        }
+        let sources = by_source
+            .into_iter()
+            .filter_map(|(s, groups)| {
+                let n: usize = groups.values().map(Vec::len).sum();
+                let w = if mix.is_empty() {
+                    n as f64
+                } else {
+                    mix.get(s as usize).copied().unwrap_or(0.0)
+                };
+                (w > 0.0).then(|| (w, groups.into_values().collect()))
+            })
+            .collect();
+        LabeledSampler { sources }
     }
 
     /// Whether there is nothing to draw.
     pub fn is_empty(&self) -> bool {
-        self.groups.is_empty()
+        self.sources.is_empty()
     }
 
     /// One crop index. Panics if [`is_empty`](Self::is_empty).
     pub fn draw(&self, rng: &mut ChaCha8Rng) -> usize {
-        // One group draws no class, so unbalanced runs keep their batches.
-        let g = match self.groups.as_slice() {
+        // One folder and one group draw nothing, so plain runs keep their
+        // batches.
+        let groups = match self.sources.as_slice() {
+            [(_, only)] => only,
+            sources => &sources[weighted(sources.iter().map(|s| s.0), rng)].1,
+        };
+        let g = match groups.as_slice() {
             [only] => only,
             groups => &groups[rng.random_range(0..groups.len())],
         };
         g[rng.random_range(0..g.len())]
+    }
+}
+
+/// An index drawn with probability proportional to its weight.
+fn weighted(weights: impl Iterator<Item = f64> + Clone, rng: &mut ChaCha8Rng) -> usize {
+    let total: f64 = weights.clone().sum();
+    let mut u = rng.random_range(0.0..total.max(f64::MIN_POSITIVE));
+    let mut last = 0;
+    for (i, w) in weights.enumerate() {
+        last = i;
+        if u < w {
+            return i;
+        }
+        u -= w;
+    }
+    last
+}
+
+/// The unlabeled windows grouped by training folder, weighted like the
+/// labeled draws (`mix`; empty: every window alike).
+#[derive(Debug, Clone)]
+pub struct WindowSampler {
+    sources: Vec<(f64, Vec<usize>)>,
+}
+
+impl WindowSampler {
+    /// Windows of `len` frames of `data`.
+    pub fn new(data: &Dataset, len: usize, mix: &[f64]) -> WindowSampler {
+        let mut by_source: BTreeMap<u16, Vec<usize>> = BTreeMap::new();
+        for w in data.windows(len) {
+            by_source.entry(data.crops[w].source).or_default().push(w);
+        }
+        let sources = by_source
+            .into_iter()
+            .filter_map(|(s, ws)| {
+                let w = if mix.is_empty() {
+                    ws.len() as f64
+                } else {
+                    mix.get(s as usize).copied().unwrap_or(0.0)
+                };
+                (w > 0.0).then_some((w, ws))
+            })
+            .collect();
+        WindowSampler { sources }
+    }
+
+    /// Whether there is no window.
+    pub fn is_empty(&self) -> bool {
+        self.sources.is_empty()
+    }
+
+    /// A window's first crop. Panics if [`is_empty`](Self::is_empty).
+    pub fn draw(&self, rng: &mut ChaCha8Rng) -> usize {
+        let ws = match self.sources.as_slice() {
+            [(_, only)] => only,
+            sources => &sources[weighted(sources.iter().map(|s| s.0), rng)].1,
+        };
+        ws[rng.random_range(0..ws.len())]
     }
 }
 
@@ -383,12 +483,13 @@ impl Trainer {
         mut on_step: impl FnMut(u64, f64, f64),
         mut on_validate: impl FnMut(&CurvePoint),
     ) -> Result<(), TrainError> {
-        let labeled = LabeledSampler::new(
+        let labeled = LabeledSampler::with_mix(
             data.labeled()
                 .into_iter()
-                .map(|i| (i, data.crops[i].class))
+                .map(|i| (i, data.crops[i].class, data.crops[i].source))
                 .collect(),
             self.config.balance_classes,
+            &self.config.mix,
         );
         if labeled.is_empty() {
             return Err(TrainError::Config(
@@ -397,9 +498,11 @@ impl Trainer {
         }
         let seq_len = self.config.sequence;
         let windows = if seq_len >= 3 && self.config.lambda > 0.0 {
-            data.windows(seq_len)
+            WindowSampler::new(data, seq_len, &self.config.mix)
         } else {
-            Vec::new()
+            WindowSampler {
+                sources: Vec::new(),
+            }
         };
         if seq_len >= 3 && self.config.lambda > 0.0 && windows.is_empty() {
             return Err(TrainError::Config(format!(
@@ -433,13 +536,17 @@ impl Trainer {
             let idx: Vec<usize> = (0..self.config.batch)
                 .map(|_| labeled.draw(&mut rng))
                 .collect();
-            let mut augs: Vec<Augment> =
-                (0..idx.len()).map(|_| Augment::random(&mut rng)).collect();
+            let augment = if self.config.augment_real {
+                Augment::random_real
+            } else {
+                Augment::random
+            };
+            let mut augs: Vec<Augment> = (0..idx.len()).map(|_| augment(&mut rng)).collect();
             let mut all = idx.clone();
             if !windows.is_empty() {
-                let start = windows[rng.random_range(0..windows.len())];
+                let start = windows.draw(&mut rng);
                 // One augmentation for the whole sequence keeps it continuous.
-                let a = Augment::random(&mut rng);
+                let a = augment(&mut rng);
                 all.extend(start..start + seq_len);
                 augs.extend(std::iter::repeat_n(a, seq_len));
             }
@@ -541,5 +648,86 @@ mod tests {
         assert_eq!(seen, (0..12).collect::<Vec<_>>());
         assert!(LabeledSampler::new(vec![], true).is_empty());
         assert!(LabeledSampler::new(vec![], false).is_empty());
+    }
+
+    #[test]
+    fn a_mix_weighs_the_folders_whatever_their_sizes() {
+        // Folder 0: 90 persons; folder 1: 9 persons and 1 car.
+        let mut labeled: Vec<(usize, Class, u16)> = (0..90).map(|i| (i, 1, 0)).collect();
+        labeled.extend((90..99).map(|i| (i, 1, 1)));
+        labeled.push((99, 2, 1));
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let n = 20_000;
+        let share = |s: &LabeledSampler, rng: &mut ChaCha8Rng| {
+            let draws: Vec<usize> = (0..n).map(|_| s.draw(rng)).collect();
+            let f1 = draws.iter().filter(|&&i| i >= 90).count() as f64 / n as f64;
+            let car = draws.iter().filter(|&&i| i == 99).count() as f64 / n as f64;
+            (f1, car)
+        };
+        let (f1, car) = share(
+            &LabeledSampler::with_mix(labeled.clone(), false, &[]),
+            &mut rng,
+        );
+        assert!(
+            (f1 - 0.1).abs() < 0.01 && (car - 0.01).abs() < 0.005,
+            "{f1} {car}"
+        );
+        let (f1, car) = share(
+            &LabeledSampler::with_mix(labeled.clone(), false, &[1.0, 1.0]),
+            &mut rng,
+        );
+        assert!(
+            (f1 - 0.5).abs() < 0.015 && (car - 0.05).abs() < 0.01,
+            "{f1} {car}"
+        );
+        // Balanced within each folder: folder 1's car is half of its draws.
+        let (f1, car) = share(
+            &LabeledSampler::with_mix(labeled.clone(), true, &[1.0, 3.0]),
+            &mut rng,
+        );
+        assert!(
+            (f1 - 0.75).abs() < 0.015 && (car - 0.375).abs() < 0.015,
+            "{f1} {car}"
+        );
+        // A zero weight leaves a folder out.
+        let (f1, _) = share(
+            &LabeledSampler::with_mix(labeled, false, &[0.0, 1.0]),
+            &mut rng,
+        );
+        assert_eq!(f1, 1.0);
+    }
+
+    #[test]
+    fn windows_are_drawn_by_folder_weight() {
+        let mut data = Dataset::default();
+        for (source, seqs) in [(0u16, 9u32), (1, 1)] {
+            let mut d = Dataset::default();
+            for s in 0..seqs {
+                for f in 0..8 {
+                    d.crops.push(crate::data::Crop {
+                        pixels: Vec::new(),
+                        theta: None,
+                        class: 1,
+                        sequence: s,
+                        frame: f,
+                        source: 0,
+                    });
+                }
+            }
+            d.set_source(source);
+            data.append(d);
+        }
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let from_1 = |w: &WindowSampler, rng: &mut ChaCha8Rng| {
+            (0..10_000)
+                .filter(|_| data.crops[w.draw(rng)].source == 1)
+                .count() as f64
+                / 1e4
+        };
+        let plain = WindowSampler::new(&data, 8, &[]);
+        assert!((from_1(&plain, &mut rng) - 0.1).abs() < 0.015);
+        let mixed = WindowSampler::new(&data, 8, &[1.0, 1.0]);
+        assert!((from_1(&mixed, &mut rng) - 0.5).abs() < 0.02);
+        assert!(WindowSampler::new(&data, 9, &[]).is_empty());
     }
 }

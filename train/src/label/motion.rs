@@ -155,7 +155,10 @@ mod tests {
         let t = wide["crops/s00000_f00024.png"].theta_image;
         assert!((t - FRAC_PI_2).abs() < 1e-9, "{t}");
         let t = wide["crops/s00000_f00026.png"].theta_image;
-        assert!(t > FRAC_PI_2 + 0.05, "the down-left walk enters the window: {t}");
+        assert!(
+            t > FRAC_PI_2 + 0.05,
+            "the down-left walk enters the window: {t}"
+        );
     }
 
     #[test]

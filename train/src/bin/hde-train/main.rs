@@ -225,6 +225,17 @@ struct TrainArgs {
     /// trained model, whose statistics are already right.
     #[arg(long, requires = "init")]
     freeze_batch_norm: bool,
+    /// Relative weights of the --data folders, one per folder in the same
+    /// order, for the labeled draws and the unlabeled sequences alike
+    /// (`1,1` draws half from each however many crops each holds; a 0
+    /// leaves a folder out of that). Default: every crop alike.
+    #[arg(long, value_delimiter = ',')]
+    mix: Vec<f64>,
+    /// Augment as real footage needs: besides the mirror, gain and
+    /// contrast, a grey crop one time in four (black-and-white film, night
+    /// cameras), a 1-2 px blur one time in four and a wider contrast range.
+    #[arg(long)]
+    augment_real: bool,
     /// Draw each labeled crop's class first, uniformly over the classes in
     /// the data, then a crop of that class: cars are seen as often as
     /// persons even when most crops are persons.
@@ -381,8 +392,10 @@ fn load(dir: &Path) -> Result<Dataset> {
 /// Several dataset folders as one (their sequences kept apart).
 fn load_all(dirs: &[PathBuf]) -> Result<Dataset> {
     let mut data = Dataset::default();
-    for d in dirs {
-        data.append(load(d)?);
+    for (k, d) in dirs.iter().enumerate() {
+        let mut one = load(d)?;
+        one.set_source(u16::try_from(k).context("more than 65 536 --data folders")?);
+        data.append(one);
     }
     Ok(data)
 }
@@ -413,8 +426,25 @@ fn train(a: TrainArgs) -> Result<()> {
         freeze_batch_norm: a.freeze_batch_norm,
         balance_classes: a.balance_classes,
         init: a.init,
+        mix: a.mix.clone(),
+        augment_real: a.augment_real,
         ..TrainConfig::default()
     };
+    if !a.mix.is_empty() && a.mix.len() != a.data.len() {
+        bail!(
+            "--mix has {} weights for {} --data folders: give one per folder",
+            a.mix.len(),
+            a.data.len()
+        );
+    }
+    if a.mix.iter().any(|w| !(w.is_finite() && *w >= 0.0))
+        || (!a.mix.is_empty() && a.mix.iter().all(|w| *w == 0.0))
+    {
+        bail!(
+            "--mix weights must be finite, ≥ 0 and not all 0 (got {:?})",
+            a.mix
+        );
+    }
     let mut t = Trainer::new(cfg, Some(&a.out))?;
     if t.iteration > 0 {
         eprintln!("resuming at iteration {}", t.iteration);
