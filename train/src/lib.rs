@@ -3,8 +3,10 @@
 //! * [`data`]: crops with optional labels grouped in temporally continuous
 //!   sequences, generated from the synthetic scenes or read from the
 //!   documented on-disk format (so a user's own footage comes in the same way);
+//! * [`augment`]: the mirror, gain, contrast, grey and blur at batch time;
 //! * [`net`]: the MobileNetV1-style regressor to `(cos θ, sin θ)`;
 //! * [`loss`]: MSE on labels and the continuity losses of Eq. 2 and Eq. 6;
+//! * [`sampler`]: how the labeled crops and unlabeled windows are drawn;
 //! * [`train`]: one labeled batch and one unlabeled sequence per iteration,
 //!   loss = L_l + λ·L_u, checkpoints and resume;
 //! * [`eval`]: MSE, AngleDiff, accuracy at π/8 and π/4, through burn or
@@ -22,6 +24,7 @@
 //! (`hde-vision` for the crop kernel and geometry, `hde-model` for ONNX
 //! Runtime, `hde-config` for a recording's camera), never the other way.
 
+pub mod augment;
 pub mod cli;
 pub mod data;
 pub mod eval;
@@ -31,5 +34,6 @@ pub mod import;
 pub mod label;
 pub mod loss;
 pub mod net;
+pub mod sampler;
 pub mod train;
 pub mod widen;

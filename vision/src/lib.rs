@@ -30,6 +30,7 @@
 pub mod context;
 pub mod crop;
 pub mod detection;
+pub mod facing;
 pub mod geometry;
 pub mod raycast;
 pub mod tracker;

@@ -1,0 +1,265 @@
+//! Which label a crop gets from its candidates (the rules in the parent
+//! module's docs), and `--keep-per-track`.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::f64::consts::PI;
+
+use super::{Candidate, TrackRow};
+
+/// Where a label comes from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Source {
+    /// Set by hand (`manual.csv`, `--manual`, or a label already in
+    /// `index.csv` that the labeller did not write).
+    Manual,
+    /// The pose teacher.
+    Teacher,
+    /// The foot point's motion.
+    Motion,
+}
+
+impl Source {
+    /// The name in `labels.csv`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Source::Manual => "manual",
+            Source::Teacher => "teacher",
+            Source::Motion => "motion",
+        }
+    }
+}
+
+/// How the candidates become a crop's label.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ChoiceRule {
+    /// Teacher and motion further apart than this (radians): neither is
+    /// used.
+    pub max_disagreement: f64,
+    /// At most this many automatic labels per track.
+    pub keep_per_track: Option<usize>,
+}
+
+impl Default for ChoiceRule {
+    fn default() -> Self {
+        ChoiceRule {
+            max_disagreement: PI / 4.0,
+            keep_per_track: None,
+        }
+    }
+}
+
+/// A crop's candidates and the label chosen.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Decision {
+    /// The crop's file.
+    pub file: String,
+    /// Its sequence.
+    pub sequence: u32,
+    /// Its frame.
+    pub frame: u32,
+    /// Every candidate with its verdict (`used`, `rejected: …`,
+    /// `overridden`, `disagrees: …`, `dropped: keep-per-track`).
+    pub candidates: Vec<(Source, Candidate, String)>,
+    /// The label: its source and θ_image.
+    pub label: Option<(Source, f64)>,
+}
+
+/// The signed difference `a − b` wrapped into (−π, π].
+pub fn angle_diff(a: f64, b: f64) -> f64 {
+    let d = (a - b).rem_euclid(2.0 * PI);
+    if d > PI {
+        d - 2.0 * PI
+    } else {
+        d
+    }
+}
+
+/// The label of every row, by the rules in the module's docs.
+pub fn choose(
+    rows: &[TrackRow],
+    manual: &BTreeMap<String, f64>,
+    teacher: &BTreeMap<String, Candidate>,
+    motion: &BTreeMap<String, Candidate>,
+    rule: &ChoiceRule,
+) -> Vec<Decision> {
+    let mut out: Vec<Decision> = rows
+        .iter()
+        .map(|r| {
+            let mut cands: Vec<(Source, Candidate, String)> = Vec::new();
+            if let Some(&t) = manual.get(&r.file) {
+                let c = Candidate {
+                    theta_image: t,
+                    confidence: 1.0,
+                    note: String::new(),
+                    rejected: false,
+                };
+                cands.push((Source::Manual, c, String::new()));
+            }
+            for (s, m) in [(Source::Teacher, teacher), (Source::Motion, motion)] {
+                if let Some(c) = m.get(&r.file) {
+                    let verdict = if c.rejected {
+                        format!("rejected: {}", c.note)
+                    } else {
+                        String::new()
+                    };
+                    cands.push((s, c.clone(), verdict));
+                }
+            }
+            let usable: Vec<usize> = (0..cands.len())
+                .filter(|&i| cands[i].2.is_empty())
+                .collect();
+            let (t, m) = (
+                usable.iter().find(|&&i| cands[i].0 == Source::Teacher),
+                usable.iter().find(|&&i| cands[i].0 == Source::Motion),
+            );
+            let hand = cands.first().is_some_and(|c| c.0 == Source::Manual);
+            if let (Some(&t), Some(&m), false) = (t, m, hand) {
+                let d = angle_diff(cands[t].1.theta_image, cands[m].1.theta_image);
+                if d.abs() > rule.max_disagreement {
+                    let v = format!(
+                        "disagrees: teacher and motion {:.0}° apart",
+                        d.to_degrees().abs()
+                    );
+                    cands[t].2 = v.clone();
+                    cands[m].2 = v;
+                }
+            }
+            let chosen = (0..cands.len()).find(|&i| cands[i].2.is_empty());
+            for (i, c) in cands.iter_mut().enumerate() {
+                if c.2.is_empty() {
+                    c.2 = if Some(i) == chosen {
+                        "used"
+                    } else {
+                        "overridden"
+                    }
+                    .into();
+                }
+            }
+            Decision {
+                file: r.file.clone(),
+                sequence: r.sequence,
+                frame: r.frame,
+                label: chosen.map(|i| (cands[i].0, cands[i].1.theta_image)),
+                candidates: cands,
+            }
+        })
+        .collect();
+    if let Some(k) = rule.keep_per_track {
+        keep_per_track(&mut out, k);
+    }
+    out
+}
+
+/// Keeps at most `k` automatic labels per sequence: the sequence's labelled
+/// crops (in frame order) cut into `k` equal stretches, the most confident
+/// of each kept. Hand labels stay and count towards nothing.
+fn keep_per_track(decisions: &mut [Decision], k: usize) {
+    let mut by_seq: BTreeMap<u32, Vec<usize>> = BTreeMap::new();
+    for (i, d) in decisions.iter().enumerate() {
+        if matches!(d.label, Some((s, _)) if s != Source::Manual) {
+            by_seq.entry(d.sequence).or_default().push(i);
+        }
+    }
+    let confidence = |d: &Decision| {
+        d.candidates
+            .iter()
+            .find(|c| c.2 == "used")
+            .map_or(0.0, |c| c.1.confidence)
+    };
+    for mut idx in by_seq.into_values() {
+        idx.sort_by_key(|&i| decisions[i].frame);
+        let n = idx.len();
+        let mut keep = BTreeSet::new();
+        for s in 0..k.min(n) {
+            let stretch = &idx[s * n / k.min(n)..(s + 1) * n / k.min(n)];
+            let best = stretch
+                .iter()
+                .copied()
+                .max_by(|&a, &b| confidence(&decisions[a]).total_cmp(&confidence(&decisions[b])));
+            keep.extend(best);
+        }
+        for i in idx {
+            if !keep.contains(&i) {
+                let d = &mut decisions[i];
+                d.label = None;
+                for c in &mut d.candidates {
+                    if c.2 == "used" {
+                        c.2 = "dropped: keep-per-track".into();
+                    }
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::label::tests::scripted;
+
+    fn cand(theta_deg: f64, confidence: f64, rejected: bool) -> Candidate {
+        Candidate {
+            theta_image: theta_deg.to_radians(),
+            confidence,
+            note: if rejected { "presence 0.10 < 0.5" } else { "" }.into(),
+            rejected,
+        }
+    }
+
+    #[test]
+    fn hand_beats_teacher_beats_motion_and_a_disagreement_uses_neither() {
+        let rows = scripted(0, &[(5, (10.0, 0.0))]);
+        let f = |k: usize| rows[k].file.clone();
+        let manual = BTreeMap::from([(f(0), 1.0)]);
+        let teacher = BTreeMap::from([
+            (f(0), cand(10.0, 0.9, false)),
+            (f(1), cand(10.0, 0.9, false)),
+            (f(2), cand(100.0, 0.9, false)),
+            (f(3), cand(100.0, 0.1, true)),
+        ]);
+        let motion = BTreeMap::from([
+            (f(1), cand(30.0, 0.5, false)),
+            (f(2), cand(0.0, 0.5, false)),
+            (f(3), cand(-20.0, 0.5, false)),
+        ]);
+        let d = choose(&rows, &manual, &teacher, &motion, &ChoiceRule::default());
+        let label = |k: usize| {
+            d[k].label
+                .map(|(s, t)| (s, (t.to_degrees() * 10.0).round() / 10.0))
+        };
+        assert_eq!(label(0), Some((Source::Manual, 57.3)));
+        assert_eq!(label(1), Some((Source::Teacher, 10.0)), "20° apart: agree");
+        assert_eq!(label(2), None, "100° apart: neither");
+        assert!(d[2].candidates.iter().all(|c| c.2.starts_with("disagrees")));
+        assert_eq!(label(3), Some((Source::Motion, -20.0)), "teacher rejected");
+        assert!(d[3].candidates[0].2.starts_with("rejected: presence"));
+        assert_eq!(label(4), None);
+        assert_eq!(d[0].candidates[1].2, "overridden");
+    }
+
+    #[test]
+    fn keep_per_track_keeps_the_surest_of_each_stretch_and_every_hand_label() {
+        let rows = scripted(0, &[(9, (10.0, 0.0))]);
+        let conf = [0.1, 0.9, 0.2, 0.3, 0.2, 0.8, 0.5, 0.4, 0.6];
+        let teacher: BTreeMap<_, _> = rows
+            .iter()
+            .zip(conf)
+            .map(|(r, c)| (r.file.clone(), cand(0.0, c, false)))
+            .collect();
+        let manual = BTreeMap::from([(rows[3].file.clone(), 0.5)]);
+        let rule = ChoiceRule {
+            keep_per_track: Some(2),
+            ..ChoiceRule::default()
+        };
+        let d = choose(&rows, &manual, &teacher, &BTreeMap::new(), &rule);
+        let kept: Vec<u32> = d
+            .iter()
+            .filter(|d| d.label.is_some())
+            .map(|d| d.frame)
+            .collect();
+        // Automatic labels of frames 0-2,4-8 in two stretches (0,1,2,4 and
+        // 5,6,7,8): 1 and 5; the hand label at 3 stays.
+        assert_eq!(kept, [1, 3, 5]);
+        assert_eq!(d[0].candidates[0].2, "dropped: keep-per-track");
+    }
+}
