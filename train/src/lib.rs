@@ -17,6 +17,8 @@
 //!   (Net2WiderNet), the same function to start a wider training from;
 //! * [`label`]: labels for recorded tracks, from motion, a pose teacher and
 //!   by hand;
+//! * [`split`]: a labelled recording split by track into training and
+//!   validation index files;
 //! * [`experiment`]: the label-efficiency experiment of the paper's Figure 4;
 //! * [`cli`]: flags shared by `hde-train` and the example programs.
 //!
@@ -35,5 +37,6 @@ pub mod label;
 pub mod loss;
 pub mod net;
 pub mod sampler;
+pub mod split;
 pub mod train;
 pub mod widen;

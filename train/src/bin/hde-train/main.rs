@@ -46,6 +46,10 @@ enum Command {
     /// (labels already there that it did not write count as hand labels)
     /// and every candidate with its verdict into DIR/labels.csv.
     Label(LabelArgs),
+    /// Split a labelled recording by track into a training and a
+    /// validation set (index files naming the recording's crops; nothing
+    /// is copied), clearing labels listed as wrong.
+    Split(SplitArgs),
     /// Copy a trained model into a wider network that computes the same
     /// function (Net2WiderNet), to fine-tune a wider model from it instead
     /// of training one from scratch.
@@ -130,6 +134,28 @@ struct LabelArgs {
     teacher_model: PathBuf,
 }
 
+#[derive(Args)]
+struct SplitArgs {
+    /// The labelled recording (its index.csv).
+    dir: PathBuf,
+    /// Validation takes the sequences with `sequence % every == offset`.
+    #[arg(long, default_value_t = 4)]
+    every: u32,
+    /// See --every.
+    #[arg(long, default_value_t = 0)]
+    offset: u32,
+    /// Labels found wrong by eye (a CSV with a `file` column, e.g.
+    /// file,reason): cleared on both sides.
+    #[arg(long, value_name = "FILE")]
+    reject: Option<PathBuf>,
+    /// Output folder of the training side.
+    #[arg(long)]
+    train: PathBuf,
+    /// Output folder of the validation side.
+    #[arg(long)]
+    val: PathBuf,
+}
+
 /// The pose teachers `label --teacher` knows.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
 enum TeacherKind {
@@ -176,9 +202,10 @@ struct TrainArgs {
     /// footage and a synthetic set).
     #[arg(long, value_delimiter = ',', required = true)]
     data: Vec<PathBuf>,
-    /// Validation dataset folder (labeled).
-    #[arg(long)]
-    val: PathBuf,
+    /// Validation dataset folder (labeled), or several separated by
+    /// commas (scored as one set).
+    #[arg(long, value_delimiter = ',', required = true)]
+    val: Vec<PathBuf>,
     /// Run folder: checkpoints, curve, exported model. An existing checkpoint
     /// there is resumed.
     #[arg(long)]
@@ -248,9 +275,10 @@ struct EvalArgs {
     /// The ONNX model.
     #[arg(long)]
     model: PathBuf,
-    /// Dataset folder (labeled crops are scored).
-    #[arg(long)]
-    data: PathBuf,
+    /// Dataset folder (labeled crops are scored), or several separated by
+    /// commas (scored as one set; --per-sequence keeps them apart).
+    #[arg(long, value_delimiter = ',', required = true)]
+    data: Vec<PathBuf>,
     /// libonnxruntime.so (default: the daemon's search order).
     #[arg(long)]
     ort_lib: Option<PathBuf>,
@@ -355,6 +383,38 @@ fn label(a: LabelArgs) -> Result<()> {
     Ok(())
 }
 
+fn split(a: SplitArgs) -> Result<()> {
+    use hde_train::split::{read_rejected, split, SplitRule};
+    if a.every == 0 || a.offset >= a.every {
+        bail!(
+            "--offset {} must be below --every {} (which must be ≥ 1)",
+            a.offset,
+            a.every
+        );
+    }
+    let rejected = match &a.reject {
+        Some(p) => read_rejected(p)?,
+        None => Default::default(),
+    };
+    let rule = SplitRule {
+        every: a.every,
+        offset: a.offset,
+    };
+    let c = split(&a.dir, rule, &a.train, &a.val, &rejected)?;
+    eprintln!(
+        "{}: training {} crops ({} labelled) in {}, validation {} crops ({} labelled) in {}; {} labels rejected",
+        a.dir.display(),
+        c.train.0,
+        c.train.1,
+        a.train.display(),
+        c.val.0,
+        c.val.1,
+        a.val.display(),
+        c.rejected
+    );
+    Ok(())
+}
+
 fn widen(a: WidenArgs) -> Result<()> {
     use rand::SeedableRng;
     if !(a.noise.is_finite() && a.noise >= 0.0) {
@@ -405,7 +465,7 @@ fn train(a: TrainArgs) -> Result<()> {
     if a.labeled_fraction < 1.0 {
         data.keep_labels(a.labeled_fraction, a.seed);
     }
-    let val = load(&a.val)?;
+    let val = load_all(&a.val)?;
     eprintln!(
         "training on {} crops ({} labeled), validating on {}",
         data.crops.len(),
@@ -496,7 +556,7 @@ fn train(a: TrainArgs) -> Result<()> {
 }
 
 fn eval(a: EvalArgs) -> Result<()> {
-    let data = load(&a.data)?;
+    let data = load_all(&a.data)?;
     let lib = hde_model::paths::ort_library(a.ort_lib.as_deref(), "")?;
     let preds = hde_train::eval::predict_onnx(&lib, &a.model, &data)?;
     let m = hde_train::eval::metrics(&data, &preds);
@@ -530,6 +590,7 @@ fn main() -> Result<()> {
         Command::Eval(a) => eval(a),
         Command::Widen(a) => widen(a),
         Command::Label(a) => label(a),
+        Command::Split(a) => split(a),
         Command::Export {
             checkpoint: None,
             alpha,
