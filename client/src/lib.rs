@@ -64,6 +64,21 @@ pub enum ClientError {
         #[source]
         source: Box<dyn std::error::Error + Send + Sync + 'static>,
     },
+    /// Nothing publishes the service in this client's iceoryx2 domain, but
+    /// a process does in another: the client's `iceoryx2_prefix` is not
+    /// the daemon's.
+    #[error(
+        "no hde daemon publishes {service:?} in iceoryx2 domain {ours:?}, but one does in {found}: \
+         set the client's iceoryx2_prefix to the daemon's [instance] iceoryx2_prefix"
+    )]
+    WrongDomain {
+        /// The service.
+        service: String,
+        /// This client's domain (file prefix).
+        ours: String,
+        /// The other domains and who publishes there.
+        found: String,
+    },
     /// Receiving failed.
     #[error("cannot receive from {service:?}")]
     Receive {
@@ -129,7 +144,9 @@ impl PoseSubscriberBuilder {
     }
 
     /// Connects to `<prefix>/actor_pose`. Works before the daemon runs: the
-    /// subscriber connects when the daemon's publisher appears.
+    /// subscriber connects when the daemon's publisher appears. When no
+    /// daemon publishes it in this client's iceoryx2 domain but one does in
+    /// another domain, fails at once with [`ClientError::WrongDomain`].
     pub fn create(self) -> Result<PoseSubscriber, ClientError> {
         let names = ServiceNames::new(&self.prefix)?;
         let iox = open::iceoryx2_config(&self.iceoryx2_prefix)?;
@@ -147,6 +164,20 @@ impl PoseSubscriberBuilder {
             .listener_builder()
             .create()
             .map_err(|e| ClientError::port("listener", &name, e))?;
+        if service.dynamic_config().number_of_publishers() == 0 {
+            let found = hde_shm_types::diagnose::other_domains_with(&iox, &name);
+            if !found.is_empty() {
+                let found: Vec<String> = found
+                    .iter()
+                    .map(|(domain, holders)| format!("{domain:?} ({holders})"))
+                    .collect();
+                return Err(ClientError::WrongDomain {
+                    service: name,
+                    ours: iox.global.prefix.to_string(),
+                    found: found.join(", "),
+                });
+            }
+        }
         Ok(PoseSubscriber {
             subscriber,
             listener,

@@ -22,6 +22,8 @@
 
 #[cfg(feature = "iceoryx2")]
 pub mod contract;
+#[cfg(feature = "iceoryx2")]
+pub mod diagnose;
 pub mod names;
 #[cfg(feature = "iceoryx2")]
 pub mod open;

@@ -19,7 +19,7 @@ use core::fmt::Debug;
 
 use iceoryx2::node::Node;
 use iceoryx2::prelude::*;
-use iceoryx2::service::builder::event::EventOpenOrCreateError;
+use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
 use iceoryx2::service::builder::publish_subscribe::{
     PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
 };
@@ -187,6 +187,23 @@ pub enum OpenError {
         /// The service.
         service: String,
     },
+    /// Someone else created the service with settings hde cannot use
+    /// (e.g. iceoryx2's `open_or_create` with default queue sizes).
+    #[error(
+        "{pattern} service {service:?} exists with settings hde cannot use: {differences}; \
+         {holders}. Another program created it before hde: stop it, and let it open the \
+         service instead of creating it (docs/consumers.md: open, never create)"
+    )]
+    Incompatible {
+        /// The service.
+        service: String,
+        /// "publish-subscribe" or "event".
+        pattern: &'static str,
+        /// Each setting that differs, with what hde needs.
+        differences: String,
+        /// The processes that hold the service (`diagnose::holders`).
+        holders: String,
+    },
     /// iceoryx2 refused for another reason.
     #[error("cannot open {pattern} service {service:?}: {reason}")]
     Iceoryx {
@@ -237,24 +254,100 @@ fn stored_layout<S: iceoryx2::service::Service>(
             .attributes()
             .key_value(&key, 0)
             .map(|v| v.to_string())
-            .unwrap_or_else(|| "none (not an hde service)".into()),
+            .unwrap_or_else(|| NOT_HDE.into()),
         _ => "unknown".into(),
     }
+}
+
+/// What [`stored_layout`] says of a service without hde's attribute.
+const NOT_HDE: &str = "none (not an hde service)";
+
+/// [`OpenError::Incompatible`] for a service that lacks the layout attribute:
+/// another program created it under hde's name.
+fn not_hde<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    name: &str,
+    sn: &ServiceName,
+    pattern: MessagingPattern,
+) -> OpenError {
+    let holders = match S::details(sn, node.config(), pattern) {
+        Ok(Some(d)) => crate::diagnose::holders(&d),
+        _ => "its holders are unknown".into(),
+    };
+    OpenError::Incompatible {
+        service: name.to_owned(),
+        pattern: if pattern == MessagingPattern::Event {
+            "event"
+        } else {
+            "publish-subscribe"
+        },
+        differences: format!("no attribute {LAYOUT_ATTRIBUTE}={LAYOUT_VERSION}"),
+        holders,
+    }
+}
+
+/// [`OpenError::Incompatible`] for the existing service `sn`, when its
+/// settings can be read and some differ from `spec`.
+fn incompatible<S: iceoryx2::service::Service>(
+    node: &Node<S>,
+    name: &str,
+    sn: &ServiceName,
+    pattern: MessagingPattern,
+    spec: &ServiceSpec,
+) -> Option<OpenError> {
+    let details = S::details(sn, node.config(), pattern).ok()??;
+    let (differences, pattern) = match pattern {
+        MessagingPattern::Event => (
+            crate::diagnose::event_differences(details.static_details.event(), spec),
+            "event",
+        ),
+        _ => (
+            crate::diagnose::pubsub_differences(details.static_details.publish_subscribe(), spec),
+            "publish-subscribe",
+        ),
+    };
+    (!differences.is_empty()).then(|| OpenError::Incompatible {
+        service: name.to_owned(),
+        pattern,
+        differences: differences.join(", "),
+        holders: crate::diagnose::holders(&details),
+    })
 }
 
 fn map_pubsub<S: iceoryx2::service::Service, T>(
     node: &Node<S>,
     name: &str,
     sn: &ServiceName,
+    spec: &ServiceSpec,
     result: Result<T, PublishSubscribeOpenOrCreateError>,
 ) -> Result<T, OpenError> {
+    use PublishSubscribeOpenError as E;
     match result {
         Ok(f) => Ok(f),
+        Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            e @ (E::DoesNotSupportRequestedMinBufferSize
+            | E::DoesNotSupportRequestedMinHistorySize
+            | E::DoesNotSupportRequestedMinSubscriberBorrowedSamples
+            | E::DoesNotSupportRequestedAmountOfPublishers
+            | E::DoesNotSupportRequestedAmountOfSubscribers
+            | E::IncompatibleOverflowBehavior),
+        )) => Err(
+            incompatible(node, name, sn, MessagingPattern::PublishSubscribe, spec).unwrap_or(
+                OpenError::Iceoryx {
+                    service: name.to_owned(),
+                    pattern: "publish-subscribe",
+                    reason: format!("{e:?}"),
+                },
+            ),
+        ),
         Err(PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
             e @ (PublishSubscribeOpenError::IncompatibleAttributes
             | PublishSubscribeOpenError::IncompatibleTypes),
         )) => {
             let theirs = stored_layout(node, sn, MessagingPattern::PublishSubscribe);
+            if theirs == NOT_HDE {
+                return Err(not_hde(node, name, sn, MessagingPattern::PublishSubscribe));
+            }
             if e == PublishSubscribeOpenError::IncompatibleTypes
                 && theirs == LAYOUT_VERSION.to_string()
             {
@@ -308,7 +401,7 @@ where
         .publish_subscribe::<P>()
         .user_header::<H>();
     let result = configure!(builder, spec).open_or_create_with_attributes(&verifier);
-    map_pubsub(node, name, &sn, result)
+    map_pubsub(node, name, &sn, spec, result)
 }
 
 /// Opens (or creates) the publish-subscribe service `name` whose payload is
@@ -331,7 +424,7 @@ where
         .publish_subscribe::<[E]>()
         .user_header::<H>();
     let result = configure!(builder, spec).open_or_create_with_attributes(&verifier);
-    map_pubsub(node, name, &sn, result)
+    map_pubsub(node, name, &sn, spec, result)
 }
 
 /// Opens (or creates) the publish-subscribe service `name` for a fixed-size
@@ -380,13 +473,23 @@ pub fn event<S: iceoryx2::service::Service>(
         .max_listeners(spec.event_listeners())
         .open_or_create_with_attributes(&verifier)
         .map_err(|e| match e {
-            EventOpenOrCreateError::EventOpenError(
-                iceoryx2::service::builder::event::EventOpenError::IncompatibleAttributes,
-            ) => OpenError::LayoutMismatch {
-                service: name.to_owned(),
-                ours: LAYOUT_VERSION,
-                theirs: stored_layout(node, &sn, MessagingPattern::Event),
-            },
+            EventOpenOrCreateError::EventOpenError(EventOpenError::IncompatibleAttributes) => {
+                OpenError::LayoutMismatch {
+                    service: name.to_owned(),
+                    ours: LAYOUT_VERSION,
+                    theirs: stored_layout(node, &sn, MessagingPattern::Event),
+                }
+            }
+            e @ EventOpenOrCreateError::EventOpenError(
+                EventOpenError::DoesNotSupportRequestedAmountOfNotifiers
+                | EventOpenError::DoesNotSupportRequestedAmountOfListeners,
+            ) => incompatible(node, name, &sn, MessagingPattern::Event, spec).unwrap_or(
+                OpenError::Iceoryx {
+                    service: name.to_owned(),
+                    pattern: "event",
+                    reason: format!("{e:?}"),
+                },
+            ),
             e => OpenError::Iceoryx {
                 service: name.to_owned(),
                 pattern: "event",
@@ -476,6 +579,38 @@ mod tests {
                 service: name.into()
             }
         );
+        drop(other);
+    }
+
+    #[test]
+    fn a_service_created_with_default_sizes_is_refused_naming_what_differs_and_who_holds_it() {
+        let d = Domain::new("sizes");
+        let node = d.node();
+        let name = "sz/actor_pose";
+        let attrs = AttributeSpecifier::new()
+            .define(
+                &AttributeKey::new(LAYOUT_ATTRIBUTE.as_bytes()).unwrap(),
+                &AttributeValue::new(LAYOUT_VERSION.to_string().as_bytes()).unwrap(),
+            )
+            .unwrap();
+        // What a client using iceoryx2's defaults creates.
+        let other = node
+            .service_builder(&ServiceName::new(name).unwrap())
+            .publish_subscribe::<ActorPose>()
+            .create_with_attributes(&attrs)
+            .unwrap();
+        let err = pubsub::<ActorPose>(&node, name, &ACTOR_POSE).unwrap_err();
+        let text = err.to_string();
+        assert!(matches!(err, OpenError::Incompatible { .. }), "{err:?}");
+        assert!(
+            text.contains("max_subscribers") && text.contains("where hde needs 16"),
+            "{text}"
+        );
+        assert!(
+            text.contains(&format!("pid {}", std::process::id())),
+            "{text}"
+        );
+        assert!(!text.contains('\n'));
         drop(other);
     }
 

@@ -33,6 +33,7 @@ class Instance:
         n = next(_counter)
         self.prefix = f"py{os.getpid()}_{n}_{tag}"
         self.iox = f"hdepy{os.getpid()}x{n}_"
+        self.wrong = f"hdepy{os.getpid()}w{n}_"
         self.config = tmp_path / "hde.toml"
         self.config.write_text(f'[instance]\nprefix = "{self.prefix}"\niceoryx2_prefix = "{self.iox}"\n')
 
@@ -46,12 +47,13 @@ class Instance:
                 names = os.listdir(d)
             except FileNotFoundError:
                 continue
-            found += [f"{d}/{f}" for f in names if self.iox in f and not f.endswith(".global_mgmt")]
+            found += [f"{d}/{f}" for f in names
+                      if (self.iox in f or self.wrong in f) and not f.endswith(".global_mgmt")]
         return found
 
     def remove_node_counter(self):
         for f in os.listdir("/dev/shm"):
-            if f.startswith(self.iox) and f.endswith(".global_mgmt"):
+            if f.startswith((self.iox, self.wrong)) and f.endswith(".global_mgmt"):
                 os.remove(f"/dev/shm/{f}")
 
 
@@ -91,7 +93,7 @@ def test_every_pose_arrives_in_order_here_and_in_the_example_planner(instance):
         stdout=subprocess.PIPE, text=True)
     assert planner.stdout.readline().strip() == "waiting for poses"
     run = instance.hde("run", "--quiet", "--frames", str(FRAMES), stdout=subprocess.PIPE, text=True)
-    got, fresh = [], 0
+    got, fresh, wrong_domain = [], 0, None
     while True:
         p = poses.wait_each(2.0)
         if p is None:
@@ -100,6 +102,11 @@ def test_every_pose_arrives_in_order_here_and_in_the_example_planner(instance):
             continue
         got.append(p)
         fresh += poses.health().state == "fresh"
+        if wrong_domain is None:
+            # A planner with another iceoryx2 prefix is told at once where the daemon is.
+            with pytest.raises(hde_client.ClientError) as e:
+                hde_client.PoseSubscriber(prefix=instance.prefix, iceoryx2_prefix=instance.wrong)
+            wrong_domain = str(e.value)
     summary = json.loads(run.stdout.read().strip().splitlines()[-1])
     assert run.wait() == 0
     lines = planner.communicate(timeout=30)[0].splitlines()
@@ -115,6 +122,8 @@ def test_every_pose_arrives_in_order_here_and_in_the_example_planner(instance):
     # Health said fresh while the poses came, and down once the daemon stopped.
     assert fresh > 0
     assert poses.health().state == "pipeline_down"
+    assert f'"{instance.iox}"' in wrong_domain and f'"{instance.wrong}"' in wrong_domain, wrong_domain
+    assert "\n" not in wrong_domain and "iceoryx2_prefix" in wrong_domain
 
     # The pose's numbers are the bytes at the contract's offsets.
     c = contract(instance)

@@ -59,11 +59,11 @@ const HELPER_STOP: Duration = Duration::from_secs(10);
 /// The supervisor could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum SupervisorError {
-    /// Ports or node.
-    #[error("supervisor: {0}")]
+    /// Ports or node (the cause follows in the error chain).
+    #[error("supervisor")]
     Ipc(#[from] ipc::IpcError),
     /// The instance prefix does not make valid service names.
-    #[error("instance.prefix: {0}")]
+    #[error("instance.prefix")]
     Prefix(#[from] NameError),
     /// Another supervisor owns the prefix.
     #[error("another `hde run` (pid {pid}) is already running with prefix {prefix:?}; stop it or use another --prefix")]
