@@ -18,6 +18,7 @@
 
 pub mod annotate;
 pub mod contract;
+pub mod invalid;
 pub mod ipc;
 pub mod launch;
 pub mod notify;

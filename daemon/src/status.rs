@@ -432,6 +432,13 @@ impl Monitor {
             .book
             .newest_pose
             .map(|p| Duration::from_nanos(now_ns.saturating_sub(p.meta.capture_ns)));
+        if let Some(r) = self
+            .book
+            .newest_pose
+            .and_then(|p| crate::invalid::Reason::of(p.status))
+        {
+            problems.push(format!("the newest pose is invalid: {}", r.advice()));
+        }
         match pose_age {
             None => problems.push("no pose received".to_owned()),
             Some(a) if a > self.max_pose_age => problems.push(format!(

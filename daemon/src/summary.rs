@@ -7,7 +7,7 @@
 
 use std::collections::BTreeMap;
 
-use hde_shm_types::{pose_status, ActorPose, GroundTruth, Stage};
+use hde_shm_types::{ActorPose, GroundTruth, Stage};
 use serde::Serialize;
 
 use crate::quantile::quantile_of;
@@ -75,6 +75,9 @@ pub struct Summary {
     /// Frames the source itself lost or skipped before capture (gaps in a
     /// stream's timestamps, undecodable images).
     pub source_skipped: u64,
+    /// Pose samples without a valid pose, by reason (`no_camera_pose`,
+    /// `ray_misses_ground`, `beyond_range`, `bad_input`, `other`).
+    pub invalid_poses: BTreeMap<&'static str, u64>,
     /// Why the run ended early, when the source failed for good.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub source_error: Option<String>,
@@ -109,6 +112,7 @@ pub struct Recorder {
     within_45: u64,
     first_pose_ns: Option<u64>,
     last_pose_ns: u64,
+    invalid: BTreeMap<&'static str, u64>,
 }
 
 /// Ground truth kept for matching (poses lag frames by a few at most).
@@ -193,7 +197,8 @@ impl Recorder {
     pub fn pose(&mut self, p: &ActorPose) -> Option<u64> {
         self.pose_samples += 1;
         self.last_pose_seq = Some(p.meta.seq);
-        if p.status & pose_status::VALID == 0 {
+        if let Some(r) = crate::invalid::Reason::of(p.status) {
+            *self.invalid.entry(r.key()).or_default() += 1;
             return None;
         }
         self.poses += 1;
@@ -275,6 +280,7 @@ impl Recorder {
             pose_share: round(self.poses as f64 / frames.max(1) as f64, 4),
             track_switches: self.track_switches,
             source_skipped: 0,
+            invalid_poses: self.invalid.clone(),
             source_error: None,
         }
     }
@@ -299,7 +305,7 @@ pub fn quantile_f(v: &[f64], q: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use hde_shm_types::FrameMeta;
+    use hde_shm_types::{pose_status, FrameMeta};
 
     #[test]
     fn reservoir_is_bounded_and_uniform() {
@@ -373,5 +379,9 @@ mod tests {
         assert!((s.fps - 2.0 / 0.0664).abs() < 0.01, "{}", s.fps);
         let json = serde_json::to_string(&s).unwrap();
         assert!(json.contains("\"acc_22_5\""));
+        assert!(
+            json.contains("\"invalid_poses\":{\"ray_misses_ground\":1}"),
+            "{json}"
+        );
     }
 }

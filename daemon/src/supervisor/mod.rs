@@ -216,6 +216,20 @@ struct Supervisor<'a> {
     finished_at: Option<Instant>,
     source_error: Option<String>,
     last_pose_at: Instant,
+    /// Why poses stay invalid, said once (`crate::invalid`).
+    invalid: crate::invalid::Watch,
+}
+
+/// Logs what the invalid-pose watch has to say: a WARN with the cause and
+/// the fix, or an INFO when poses are valid again.
+fn say(note: Option<crate::invalid::Note>) {
+    match note {
+        Some(n @ crate::invalid::Note::Invalid(r, _)) => {
+            warn!(reason = r.key(), error_kind = "invalid_poses", "{n}")
+        }
+        Some(n) => info!("{n}"),
+        None => {}
+    }
 }
 
 impl<'a> Supervisor<'a> {
@@ -241,6 +255,7 @@ impl<'a> Supervisor<'a> {
             finished_at: None,
             source_error: None,
             last_pose_at: Instant::now(),
+            invalid: crate::invalid::Watch::default(),
         }
     }
 
@@ -409,6 +424,11 @@ impl<'a> Supervisor<'a> {
                 warn!(error = %e, error_kind = "notify", "cannot notify WATCHDOG=1");
             }
         }
+        if self.finished_at.is_none() {
+            let frames = self.book.frames_captured(&self.rec);
+            let note = self.invalid.tick(frames, self.rec.pose_samples, now);
+            say(note);
+        }
         self.live_line();
         self.finished_at.is_some_and(|t| {
             // Drain: every frame accounted for, or the pipeline went quiet.
@@ -543,6 +563,7 @@ impl<'a> Supervisor<'a> {
         while let Ok(Some(p)) = self.ports.poses.sub.receive() {
             self.last_pose_at = Instant::now();
             first_seq.get_or_insert(p.meta.seq);
+            say(self.invalid.pose(p.status, self.last_pose_at));
             if let Some(lat) = self.rec.pose(p.payload()) {
                 self.live.poses += 1;
                 self.live.latencies_ns.push(lat);
