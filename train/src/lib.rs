@@ -19,6 +19,8 @@
 //!   by hand;
 //! * [`split`]: a labelled recording split by track into training and
 //!   validation index files;
+//! * [`table2`]: the paper's Table II on real video (no fine-tune, SL and
+//!   SSL fine-tunes, with every label and a few per video);
 //! * [`experiment`]: the label-efficiency experiment of the paper's Figure 4;
 //! * [`cli`]: flags shared by `hde-train` and the example programs.
 //!
@@ -38,5 +40,6 @@ pub mod loss;
 pub mod net;
 pub mod sampler;
 pub mod split;
+pub mod table2;
 pub mod train;
 pub mod widen;

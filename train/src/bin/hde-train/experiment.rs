@@ -14,6 +14,11 @@ pub(crate) enum ExperimentCommand {
     /// Supervised vs semi-supervised with 100 %, 10 % and 1 % of the labels
     /// (same steps and seeds); writes a table and a plot into a report.
     LabelEfficiency(ExperimentArgs),
+    /// The paper's Table II on real video: the synthetic-only model, then
+    /// fine-tuned on the real recordings with labels only (SL) and with
+    /// labels + the continuity loss (SSL), with every label and with a few
+    /// per video; scored on held-out real tracks, into the report.
+    RealTable(crate::table2::RealTableArgs),
 }
 
 #[derive(Args)]
@@ -133,8 +138,16 @@ impl ExperimentArgs {
     }
 }
 
+/// `text` with the block between `begin` and `end` replaced by `block`
+/// (markers included in `block`), or with `## heading` and `block` appended
 /// when it has no such block; the rest of the text is kept.
-fn replace_block(text: &str, begin: &str, end: &str, heading: &str, block: &str) -> String {
+pub(crate) fn replace_block(
+    text: &str,
+    begin: &str,
+    end: &str,
+    heading: &str,
+    block: &str,
+) -> String {
     match (text.find(begin), text.find(end)) {
         (Some(b), Some(e)) if e > b => {
             format!("{}{block}{}", &text[..b], &text[e + end.len()..])

@@ -12,6 +12,7 @@ use hde_train::train::{TrainConfig, Trainer};
 use indicatif::{ProgressBar, ProgressStyle};
 
 mod experiment;
+mod table2;
 
 use experiment::ExperimentCommand;
 
@@ -578,13 +579,14 @@ fn eval(a: EvalArgs) -> Result<()> {
     Ok(())
 }
 
-/// `text` with the block between `begin` and `end` replaced by `block`
-/// (markers included in `block`), or with `## heading` and `block` appended
 fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Experiment {
             which: ExperimentCommand::LabelEfficiency(a),
         } => experiment::run(a),
+        Command::Experiment {
+            which: ExperimentCommand::RealTable(a),
+        } => table2::run(a),
         Command::GenSynthetic(a) => gen(a),
         Command::Train(a) => train(a),
         Command::Eval(a) => eval(a),
