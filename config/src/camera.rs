@@ -15,6 +15,10 @@ pub enum CameraPose {
     Static,
     /// Another process (a flight controller bridge) publishes `camera_pose`.
     External,
+    /// `hde run` starts `hde mavlink`, which turns the flight controller's
+    /// MAVLink attitude, position and gimbal messages (`[mavlink]`) into
+    /// `camera_pose` with this section's intrinsics.
+    Mavlink,
 }
 
 impl std::fmt::Display for CameraPose {
@@ -22,6 +26,7 @@ impl std::fmt::Display for CameraPose {
         f.write_str(match self {
             CameraPose::Static => "static",
             CameraPose::External => "external",
+            CameraPose::Mavlink => "mavlink",
         })
     }
 }
@@ -120,6 +125,13 @@ impl Camera {
             "camera.width",
             format!("{w}x{h}"),
             "both 0 (the frames' size) or both 1 ..= 16384 pixels",
+        )?;
+        check(
+            self.pose != CameraPose::Mavlink || w > 0,
+            "camera.width",
+            format!("{w}x{h}"),
+            "the calibrated image size with camera.pose = \"mavlink\" (the bridge publishes the \
+             intrinsics before any frame arrives), e.g. width = 1920 and height = 1080",
         )?;
         check(
             self.position.iter().all(|v| v.is_finite()),

@@ -27,12 +27,14 @@ use serde::{Deserialize, Serialize};
 mod camera;
 mod detect;
 mod error;
+mod mavlink;
 mod run;
 pub mod source;
 
 pub use camera::{Camera, CameraPose};
 pub use detect::{Detect, DetectClass, DetectMode, Select};
 pub use error::{ConfigError, Invalid};
+pub use mavlink::{MavPosition, MavTime, Mavlink, MAVLINK_SCHEMES};
 pub use run::{Crop, Instance, Model, Raycast, Supervisor};
 pub use source::{Source, SourceUri, Synthetic, SyntheticActor};
 
@@ -50,6 +52,8 @@ pub struct Config {
     pub synthetic: Synthetic,
     /// Intrinsics and placement of a real camera.
     pub camera: Camera,
+    /// The flight controller's MAVLink link (`camera.pose = "mavlink"`).
+    pub mavlink: Mavlink,
     /// The person / vehicle detector and tracker.
     pub detect: Detect,
     /// The heading model and ONNX Runtime.
@@ -103,11 +107,37 @@ impl Config {
         self.source.validate()?;
         self.synthetic.validate()?;
         self.camera.validate()?;
+        self.mavlink.validate()?;
+        self.check_pose_publisher()?;
         self.detect.validate()?;
         self.model.validate()?;
         self.crop.validate()?;
         self.raycast.validate()?;
         self.supervisor.validate()
+    }
+
+    /// One publisher of `camera_pose`: the synthetic drone's own pose and
+    /// the flight controller's bridge exclude each other.
+    fn check_pose_publisher(&self) -> Result<(), Invalid> {
+        let synthetic = !SourceUri::parse(&self.source.uri).is_ok_and(|u| u.is_real());
+        if self.camera.pose == CameraPose::Mavlink
+            && synthetic
+            && self.synthetic.publish_camera_pose
+        {
+            return Err(Invalid::new(
+                "synthetic.publish_camera_pose",
+                true,
+                "false with camera.pose = \"mavlink\" (the flight controller then publishes the \
+                 synthetic drone's camera pose)",
+            ));
+        }
+        Ok(())
+    }
+
+    /// Whether `hde run` starts `hde mavlink`, the flight controller's
+    /// bridge (`camera.pose = "mavlink"`).
+    pub fn mavlink_enabled(&self) -> bool {
+        self.camera.pose == CameraPose::Mavlink
     }
 
     /// Whether `hde run` starts `hde stage detect` (`detect.mode`).
@@ -189,7 +219,7 @@ mod tests {
         assert_eq!(
             message("\n[sauce]\n"),
             "t.toml:2:2: unknown key `sauce`; the top-level tables are `instance`, `source`, \
-             `synthetic`, `camera`, `detect`, `model`, `crop`, `raycast`, `supervisor`"
+             `synthetic`, `camera`, `mavlink`, `detect`, `model`, `crop`, `raycast`, `supervisor`"
         );
     }
 
@@ -275,6 +305,42 @@ mod tests {
     }
 
     #[test]
+    fn mavlink_keys_are_checked_with_the_fix() {
+        let ok = "[camera]\npose = \"mavlink\"\nwidth = 640\nheight = 480\n\
+                  [synthetic]\npublish_camera_pose = false\n\
+                  [mavlink]\nurl = \"udpin:127.0.0.1:14550\"\ngimbal = true\n\
+                  mount_offset_m = [0.1, 0.0, 0.05]\nmount_rotation_deg = [0.0, -30.0, 0.0]\n";
+        let c = Config::parse(ok, "t.toml").unwrap();
+        assert!(c.mavlink_enabled() && c.mavlink.gimbal);
+        assert_eq!(
+            message("[mavlink]\nurl = \"serial:/dev/ttyS0\"\n"),
+            "t.toml:2:1: `mavlink.url` = \"serial:/dev/ttyS0\" is invalid: expected \
+             \"udpin:ADDR:PORT\" (listen, e.g. \"udpin:127.0.0.1:14550\"), \"udpout:ADDR:PORT\" or \
+             \"tcpout:ADDR:PORT\" (a serial link goes through mavlink-router)"
+        );
+        assert!(message("[mavlink]\nmount_rotation_deg = [0, -120, 0]\n")
+            .contains("`mavlink.mount_rotation_deg` = [0.0, -120.0, 0.0] is invalid"));
+        assert!(
+            message("[mavlink]\nmount_offset_m = [0, 0, 50]\n").contains("[forward, right, down]")
+        );
+        assert!(message("[mavlink]\nposition = \"global\"\n").contains(
+            "`mavlink.origin` = [0.0, 0.0, 0.0] is invalid: expected the world's origin"
+        ));
+        assert!(message("[mavlink]\ntime = \"gps\"\n").contains("`timesync` or `receipt`"));
+        assert!(message("[mavlink]\nmax_age_ms = 0\n").contains("`mavlink.max_age_ms`"));
+        // The intrinsics go out before a frame says its size.
+        assert!(message("[camera]\npose = \"mavlink\"\n")
+            .contains("`camera.width` = 0x0 is invalid: expected the calibrated image size"));
+        // One publisher of camera_pose.
+        assert!(
+            message("[camera]\npose = \"mavlink\"\nwidth = 640\nheight = 480\n")
+                .contains("`synthetic.publish_camera_pose` = true is invalid: expected false")
+        );
+        let real = "[source]\nuri = \"file:a.mp4\"\n[camera]\npose = \"mavlink\"\nwidth = 640\nheight = 480\n";
+        assert!(Config::parse(real, "t.toml").is_ok());
+    }
+
+    #[test]
     fn camera_and_detector_keys_are_checked() {
         assert_eq!(
             message("[detect]\nselect = \"tallest\"\n"),
@@ -284,7 +350,7 @@ mod tests {
         assert_eq!(
             message("[camera]\npose = \"moving\"\n"),
             "t.toml:2:8: `camera.pose` has an invalid value: found \"moving\", \
-             expected `static` or `external`"
+             expected `static`, `external`, `mavlink`"
         );
         assert!(message("[camera]\npitch_deg = 120\n").contains("`camera.pitch_deg` = 120"));
         assert!(message("[camera]\nwidth = 640\n").contains("both 0 (the frames' size)"));
