@@ -441,8 +441,8 @@ fn a_camera_faster_than_the_detector_still_gets_boxes_on_every_frame() {
 }
 
 /// The documented recording of the user's own footage on vtest.avi.
-const VTEST_RECORDING: &str =
-    "hde run --config deploy/vtest.toml --frames 350 --record-tracks runs/vtest-tracks";
+const VTEST_RECORDING: &str = "hde run --config deploy/vtest.toml --frames 350 \
+    --record-tracks runs/vtest-tracks --record-actors all";
 
 // vtest.avi frames 350–794 are reserved for independent evaluation: never
 // recorded for training. The documented command stops at frame 349; this
@@ -458,7 +458,14 @@ fn the_documented_vtest_recording_holds_no_reserved_frame() {
     let dir = temp("vtest-tracks");
     let out = run(
         &inst,
-        &["--frames", "350", "--record-tracks", dir.to_str().unwrap()],
+        &[
+            "--frames",
+            "350",
+            "--record-tracks",
+            dir.to_str().unwrap(),
+            "--record-actors",
+            "all",
+        ],
     );
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{}\n{log}", out.status);
@@ -478,10 +485,11 @@ fn the_documented_vtest_recording_holds_no_reserved_frame() {
         max <= 349,
         "frame {max} of the reserved 350–794 was recorded"
     );
-    assert!(rows.len() >= 100, "only {} crops recorded", rows.len());
+    assert!(rows.len() >= 300, "only {} crops recorded", rows.len());
     let sequences: std::collections::BTreeSet<&str> =
         rows.iter().map(|r| r[sequence_col]).collect();
-    assert!(sequences.len() >= 2, "{sequences:?}");
+    // Every walker, not only the filmed one (seven people on the campus).
+    assert!(sequences.len() >= 5, "{sequences:?}");
     // The trainer's index lists the same crops.
     let index = std::fs::read_to_string(dir.join("index.csv")).unwrap();
     assert_eq!(index.lines().count(), rows.len() + 1);
