@@ -8,7 +8,7 @@ ORT_DIR    := .deps/onnxruntime
 ORT_LIB    := $(ORT_DIR)/libonnxruntime.so.1.31.1
 HDE        := target/release/hde
 
-.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall clean distclean python
+.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall clean distclean python mavlink-sim
 
 all: build
 
@@ -57,9 +57,21 @@ python: $(PY_STAMP)
 	$(PY_VENV)/bin/maturin build --release -m client/python/Cargo.toml --out $(WHEELS)
 	$(PY_VENV)/bin/pip install -q --force-reinstall --no-deps $(WHEELS)/hde_client-*.whl
 
+## mavlink-sim: the simulated autopilot of tests/mavlink.rs (pymavlink and
+## its dependencies pinned from PyPI, tests/requirements-mavlink.txt) in the
+## venv .deps/mavlink-venv
+MAV_VENV  := .deps/mavlink-venv
+MAV_STAMP := $(MAV_VENV)/.hde-pins
+$(MAV_STAMP): tests/requirements-mavlink.txt
+	$(PYTHON) -m venv $(MAV_VENV)
+	$(MAV_VENV)/bin/pip install -q -r $<
+	cp $< $@
+
+mavlink-sim: $(MAV_STAMP)
+
 ## test: formatting, lints and the whole test suite (Rust, then the Python
 ## package's pytest against a running pipeline)
-test: build lint python
+test: build lint python mavlink-sim
 	$(CARGO) test --release --workspace
 	$(PY_VENV)/bin/pytest -q client/python/tests
 	$(CARGO) bench --workspace --no-run

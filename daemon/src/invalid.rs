@@ -14,6 +14,8 @@ pub const WARN_AFTER: Duration = Duration::from_secs(1);
 /// Why a frame gave no valid pose.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Reason {
+    /// The camera poses stopped (a flight controller's link went quiet).
+    CameraPoseStale,
     /// No camera pose within tolerance of the frame.
     NoCameraPose,
     /// The box or camera pose was malformed.
@@ -34,7 +36,9 @@ impl Reason {
         if status & pose_status::VALID != 0 {
             return None;
         }
-        Some(if status & pose_status::NO_CAMERA_POSE != 0 {
+        Some(if status & pose_status::CAMERA_POSE_STALE != 0 {
+            Reason::CameraPoseStale
+        } else if status & pose_status::NO_CAMERA_POSE != 0 {
             Reason::NoCameraPose
         } else if status & pose_status::BAD_INPUT != 0 {
             Reason::BadInput
@@ -50,6 +54,7 @@ impl Reason {
     /// The summary's key.
     pub fn key(self) -> &'static str {
         match self {
+            Reason::CameraPoseStale => "camera_pose_stale",
             Reason::NoCameraPose => "no_camera_pose",
             Reason::BadInput => "bad_input",
             Reason::RayMissesGround => "ray_misses_ground",
@@ -62,11 +67,16 @@ impl Reason {
     /// The cause and the fix, in one sentence for the log and `hde status`.
     pub fn advice(self) -> &'static str {
         match self {
+            Reason::CameraPoseStale => {
+                "the camera poses stopped: the newest is older than raycast.pose_tolerance_ms (the \
+                 flight controller's MAVLink link went quiet or its bridge is down); check the link, \
+                 [mavlink] url and the autopilot's ATTITUDE_QUATERNION / LOCAL_POSITION_NED rates"
+            }
             Reason::NoCameraPose => {
                 "no camera pose: nothing publishes <prefix>/camera_pose (camera.pose = \"external\" \
                  expects a flight controller bridge); for a fixed camera set [camera] pose = \"static\" \
-                 with its position, yaw_deg and pitch_deg, on a drone run the flight controller's \
-                 bridge (MAVLink)"
+                 with its position, yaw_deg and pitch_deg, on a drone set [camera] pose = \"mavlink\" \
+                 and [mavlink] url (the flight controller's MAVLink bridge)"
             }
             Reason::BadInput => {
                 "the boxes or camera poses are malformed (see the errors logged by raycast): fix the \
@@ -185,6 +195,9 @@ mod tests {
             "{warn}"
         );
         assert_eq!(w.pose(none, ms(1500)), None, "once");
+        let stale = none | pose_status::CAMERA_POSE_STALE;
+        assert_eq!(Reason::of(stale), Some(Reason::CameraPoseStale));
+        assert!(Reason::CameraPoseStale.advice().contains("[mavlink] url"));
         // Another reason starts its own clock.
         let up = pose_status::RAY_MISSES_GROUND;
         assert_eq!(w.pose(up, ms(1600)), None);

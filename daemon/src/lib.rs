@@ -17,6 +17,7 @@
 //! `hde-config` (the TOML). The map is `docs/architecture.md`.
 
 pub mod annotate;
+pub mod bridge;
 pub mod contract;
 pub mod invalid;
 pub mod ipc;

@@ -45,6 +45,12 @@ enum Command {
     /// (what `hde run --record-tracks DIR` starts beside the stages).
     #[command(hide = true)]
     Record(RecordArgs),
+    /// Bridge the flight controller to `camera_pose`: MAVLink attitude,
+    /// position and gimbal attitude from `[mavlink] url`, clock-aligned by
+    /// TIMESYNC, with the mount and `[camera]`'s intrinsics. `hde run`
+    /// starts it when `[camera] pose = "mavlink"`; run it yourself beside
+    /// a pipeline whose camera.pose is "external".
+    Mavlink(MavlinkArgs),
     /// The wire contract for programs in other languages: every service's
     /// name, payload type, attribute and queue sizes, and every payload's
     /// size, alignment and field offsets (docs/consumers.md).
@@ -183,6 +189,15 @@ struct ContractArgs {
 struct AnnotateArgs {
     /// Folder for `frame-<seq>.png`.
     dir: PathBuf,
+    #[command(flatten)]
+    instance: InstanceArgs,
+}
+
+#[derive(Args)]
+struct MavlinkArgs {
+    /// The link, overriding `[mavlink] url` (e.g. udpin:0.0.0.0:14550).
+    #[arg(long)]
+    url: Option<String>,
     #[command(flatten)]
     instance: InstanceArgs,
 }
@@ -538,6 +553,16 @@ fn main() -> ExitCode {
                 hde_daemon::annotate::run(&cfg, &a.dir)
                     .map(|_| ())
                     .map_err(Into::into)
+            })
+        }
+        Command::Mavlink(a) => {
+            hde_daemon::signals::block_termination();
+            load_config(&a.instance).and_then(|mut cfg| {
+                if let Some(url) = a.url {
+                    cfg.mavlink.url = url;
+                    cfg.validate("--url")?;
+                }
+                hde_daemon::bridge::run(&cfg).map_err(Into::into)
             })
         }
         Command::Record(a) => {

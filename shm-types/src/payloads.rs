@@ -454,6 +454,10 @@ pub mod pose_status {
     pub const VELOCITY_VALID: u32 = 1 << 8;
     /// The input (box or camera pose) was malformed.
     pub const BAD_INPUT: u32 = 1 << 9;
+    /// The camera poses stopped: the newest is older than the frame by more
+    /// than the tolerance (a flight controller's link gone quiet, its
+    /// bridge down); set together with [`NO_CAMERA_POSE`].
+    pub const CAMERA_POSE_STALE: u32 = 1 << 10;
 }
 
 /// Sample of the `actor_pose` service: what the planner consumes.

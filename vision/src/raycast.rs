@@ -52,6 +52,11 @@ impl PoseBuffer {
         self.poses.insert(at, TimedPose { t_ns, cam });
     }
 
+    /// The instant of the newest pose held.
+    pub fn newest_ns(&self) -> Option<u64> {
+        self.poses.back().map(|p| p.t_ns)
+    }
+
     /// The camera at `t_ns`: exact, interpolated between neighbours within
     /// `tol_ns`, or the nearest within `tol_ns`; with the status bit saying
     /// which.

@@ -57,6 +57,12 @@
 #define HDE_BAD_INPUT (1 << 9)
 
 /*
+ `status` bit: the camera poses stopped (a flight controller's link gone
+ quiet); set with `HDE_NO_CAMERA_POSE`.
+ */
+#define HDE_CAMERA_POSE_STALE (1 << 10)
+
+/*
  The payload layout version this library reads (`hde contract`).
  */
 #define HDE_LAYOUT_VERSION 1

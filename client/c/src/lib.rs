@@ -38,6 +38,9 @@ pub const HDE_FOOTPRINT_CORRECTED: u32 = 1 << 7;
 pub const HDE_VELOCITY_VALID: u32 = 1 << 8;
 /// `status` bit: the input (box or camera pose) was malformed.
 pub const HDE_BAD_INPUT: u32 = 1 << 9;
+/// `status` bit: the camera poses stopped (a flight controller's link gone
+/// quiet); set with `HDE_NO_CAMERA_POSE`.
+pub const HDE_CAMERA_POSE_STALE: u32 = 1 << 10;
 
 // The bits above are the payload's (cbindgen needs literal values).
 const _: () = assert!(
@@ -51,6 +54,7 @@ const _: () = assert!(
         && HDE_FOOTPRINT_CORRECTED == pose_status::FOOTPRINT_CORRECTED
         && HDE_VELOCITY_VALID == pose_status::VELOCITY_VALID
         && HDE_BAD_INPUT == pose_status::BAD_INPUT
+        && HDE_CAMERA_POSE_STALE == pose_status::CAMERA_POSE_STALE
 );
 
 /// The payload layout version this library reads (`hde contract`).

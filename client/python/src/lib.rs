@@ -29,7 +29,7 @@ pyo3::create_exception!(
 
 /// The status bits of a pose and their names, as `hde_client.<NAME>` and in
 /// `Pose.flags`.
-const FLAGS: [(&str, u32); 10] = [
+const FLAGS: [(&str, u32); 11] = [
     ("VALID", pose_status::VALID),
     ("RAY_MISSES_GROUND", pose_status::RAY_MISSES_GROUND),
     ("BEYOND_RANGE", pose_status::BEYOND_RANGE),
@@ -40,6 +40,7 @@ const FLAGS: [(&str, u32); 10] = [
     ("FOOTPRINT_CORRECTED", pose_status::FOOTPRINT_CORRECTED),
     ("VELOCITY_VALID", pose_status::VELOCITY_VALID),
     ("BAD_INPUT", pose_status::BAD_INPUT),
+    ("CAMERA_POSE_STALE", pose_status::CAMERA_POSE_STALE),
 ];
 
 // `Pose.to_bytes` copies the sample's memory: every byte of it must be a

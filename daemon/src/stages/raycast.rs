@@ -67,6 +67,11 @@ pub fn run(cfg: &Config) -> Result<StageExit, StageError> {
             let _span = debug_span!("raycast", seq = h.meta.seq).entered();
             let mut pose = match poses.at(h.meta.capture_ns, tol_ns) {
                 Some((cam, flag)) => solve(&h, &cam, &params, flag),
+                // Poses came but stopped before this frame: stale.
+                None if poses.newest_ns().is_some_and(|t| t < h.meta.capture_ns) => no_pose(
+                    &h,
+                    pose_status::NO_CAMERA_POSE | pose_status::CAMERA_POSE_STALE,
+                ),
                 None => no_pose(&h, pose_status::NO_CAMERA_POSE),
             };
             if pose.is_valid() {

@@ -14,6 +14,7 @@
 //! * `cleanup`: dead nodes and leftover services.
 
 mod book;
+mod bridge;
 mod children;
 mod cleanup;
 mod health;
@@ -207,6 +208,8 @@ struct Supervisor<'a> {
     /// stopped last.
     helpers: Vec<(&'static str, Child)>,
     stages: Vec<StageProcess>,
+    /// `hde mavlink` when `camera.pose = "mavlink"` (restarted, not a stage).
+    bridge: Option<bridge::BridgeProcess>,
     book: StatsBook,
     rec: Recorder,
     health: Health,
@@ -247,6 +250,7 @@ impl<'a> Supervisor<'a> {
             ),
             helpers: Vec::new(),
             stages: Vec::new(),
+            bridge: None,
             book: StatsBook::default(),
             rec: Recorder::default(),
             health: Health::new(cfg.source.fps, notifier.watchdog_interval()),
@@ -297,6 +301,12 @@ impl<'a> Supervisor<'a> {
     /// Starts the stages downstream first; each must report `Running`
     /// before the next (upstream) one starts.
     fn start(&mut self, ws: &WaitSet<Svc>) -> Result<Started, SupervisorError> {
+        if self.cfg().mavlink_enabled() {
+            self.bridge = Some(bridge::BridgeProcess::start(
+                &self.launcher,
+                self.backoff(),
+            )?);
+        }
         for stage in start_order(self.cfg()) {
             self.notify_status(&format!("starting stage {}", stage.name()));
             let child = self.launcher.spawn_stage(stage, 0, self.epoch)?;
@@ -410,6 +420,13 @@ impl<'a> Supervisor<'a> {
             } else {
                 self.reap(i, now);
             }
+        }
+        if let Some(e) = self
+            .bridge
+            .as_mut()
+            .and_then(|b| b.tick(&self.launcher, now))
+        {
+            self.health.error(e);
         }
         let views = self.stage_views();
         let unaccounted = self.book.unaccounted(&self.rec);
@@ -628,6 +645,11 @@ impl<'a> Supervisor<'a> {
             .iter_mut()
             .rev()
             .filter_map(|p| Some((p.stage.name(), p.child.take()?)))
+            .chain(
+                self.bridge
+                    .as_mut()
+                    .and_then(|b| Some(("mavlink", b.child.take()?))),
+            )
             .collect();
         terminate_with_timeout(children, self.stop_timeout());
     }
