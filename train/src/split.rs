@@ -8,7 +8,7 @@
 use std::collections::BTreeMap;
 use std::path::{Component, Path, PathBuf};
 
-use crate::label::{io_err, LabelError};
+use crate::label::{io_err, Csv, LabelError};
 
 /// Which sequences go to validation: those with `sequence % every ==
 /// offset`.
@@ -34,20 +34,13 @@ pub struct SplitCounts {
 /// Reads a list of rejected labels: a CSV whose header names `file`
 /// (other columns, such as the reason, are for people).
 pub fn read_rejected(path: &Path) -> Result<BTreeMap<String, String>, LabelError> {
-    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let file = header
-        .iter()
-        .position(|h| h.trim() == "file")
-        .ok_or_else(|| LabelError::Format {
-            path: path.to_owned(),
-            line: 1,
-            message: "no column `file` (expected file,reason)".into(),
-        })?;
-    Ok(lines
-        .filter_map(|l| {
-            let f: Vec<&str> = l.splitn(header.len().max(file + 1), ',').collect();
+    let csv = Csv::read(path)?;
+    let file = csv.col("file", "file,reason")?;
+    let columns = csv.columns();
+    Ok(csv
+        .rows()
+        .filter_map(|(_, l)| {
+            let f: Vec<&str> = l.splitn(columns.max(file + 1), ',').collect();
             let name = f.get(file)?.trim();
             let rest = f.iter().enumerate().filter(|(i, _)| *i != file);
             let reason: Vec<&str> = rest.map(|(_, v)| v.trim()).collect();

@@ -114,6 +114,18 @@ struct HeldFrame {
     rgb: Vec<u8>,
 }
 
+impl HeldFrame {
+    /// The packed RGB copy as the crop kernels read frames.
+    fn view(&self) -> FrameView<'_> {
+        FrameView {
+            data: &self.rgb,
+            width: self.width,
+            height: self.height,
+            stride: self.width as usize * 3,
+        }
+    }
+}
+
 /// A track's place in the dataset.
 struct Track {
     sequence: u32,
@@ -246,14 +258,8 @@ impl Intake {
         let frame = self.frames.iter().find(|f| f.seq == h.meta.seq);
         let (context, square) = match (frame, square) {
             (Some(f), Some(sq)) => {
-                let view = FrameView {
-                    data: &f.rgb,
-                    width: f.width,
-                    height: f.height,
-                    stride: f.width as usize * 3,
-                };
                 let mut px = Vec::new();
-                context_crop(&view, &sq, &mut px);
+                context_crop(&f.view(), &sq, &mut px);
                 (Some(px), Some(sq))
             }
             _ => {
@@ -294,12 +300,7 @@ impl Intake {
             self.counts.others_missed += others.count() as u64;
             return;
         };
-        let view = FrameView {
-            data: &f.rgb,
-            width: f.width,
-            height: f.height,
-            stride: f.width as usize * 3,
-        };
+        let view = f.view();
         let mut cut = Vec::new();
         for i in others {
             let det = &d.boxes[i];

@@ -91,22 +91,76 @@ impl TrackRow {
     }
 }
 
+/// A CSV file read whole, its header's columns found by name (trimmed).
+pub(crate) struct Csv {
+    path: PathBuf,
+    text: String,
+    header: Vec<String>,
+}
+
+impl Csv {
+    pub(crate) fn read(path: &Path) -> Result<Csv, LabelError> {
+        let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+        let header = text
+            .lines()
+            .next()
+            .unwrap_or_default()
+            .split(',')
+            .map(|h| h.trim().to_owned())
+            .collect();
+        Ok(Csv {
+            path: path.to_owned(),
+            text,
+            header,
+        })
+    }
+
+    /// A format error at 1-based `line`.
+    pub(crate) fn bad(&self, line: usize, message: String) -> LabelError {
+        LabelError::Format {
+            path: self.path.clone(),
+            line,
+            message,
+        }
+    }
+
+    /// The column named `name`, or an error naming it and what the file
+    /// should hold (`expected`, e.g. "file,theta_image_deg").
+    pub(crate) fn col(&self, name: &str, expected: &str) -> Result<usize, LabelError> {
+        self.header.iter().position(|h| h == name).ok_or_else(|| {
+            let also = if expected.is_empty() {
+                String::new()
+            } else {
+                format!(" (expected {expected})")
+            };
+            self.bad(1, format!("no column `{name}`{also}"))
+        })
+    }
+
+    /// How many columns the header has.
+    pub(crate) fn columns(&self) -> usize {
+        self.header.len()
+    }
+
+    /// The name of column `k`.
+    pub(crate) fn name(&self, k: usize) -> &str {
+        self.header.get(k).map_or("?", String::as_str)
+    }
+
+    /// The rows after the header, with their 1-based line numbers.
+    pub(crate) fn rows(&self) -> impl Iterator<Item = (usize, &str)> {
+        self.text
+            .lines()
+            .enumerate()
+            .skip(1)
+            .map(|(i, l)| (i + 1, l))
+    }
+}
+
 /// Reads `tracks.csv` of a recording.
 pub fn read_tracks(path: &Path) -> Result<Vec<TrackRow>, LabelError> {
-    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
-    let bad = |line: usize, message: String| LabelError::Format {
-        path: path.to_owned(),
-        line,
-        message,
-    };
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let col = |name: &str| {
-        header
-            .iter()
-            .position(|h| *h == name)
-            .ok_or_else(|| bad(1, format!("no column `{name}`")))
-    };
+    let csv = Csv::read(path)?;
+    let col = |name: &str| csv.col(name, "");
     let (file, sequence, frame) = (col("file")?, col("sequence")?, col("frame")?);
     let corners = [
         col("box_x0")?,
@@ -117,9 +171,9 @@ pub fn read_tracks(path: &Path) -> Result<Vec<TrackRow>, LabelError> {
     let (vx, vy) = (col("foot_vx_px_s")?, col("foot_vy_px_s")?);
     let (fw, fh) = (col("frame_width")?, col("frame_height")?);
     let context = col("context_file")?;
-    let time = header.iter().position(|h| *h == "capture_ns");
+    let time = csv.col("capture_ns", "").ok();
     let mut rows = Vec::new();
-    for (i, l) in lines.enumerate() {
+    for (line, l) in csv.rows() {
         if l.trim().is_empty() {
             continue;
         }
@@ -127,17 +181,17 @@ pub fn read_tracks(path: &Path) -> Result<Vec<TrackRow>, LabelError> {
         let get = |k: usize| f.get(k).copied().unwrap_or_default();
         let num = |k: usize| {
             get(k).parse::<f64>().map_err(|_| {
-                bad(
-                    i + 2,
-                    format!("`{}` is {:?}, not a number", header[k], get(k)),
+                csv.bad(
+                    line,
+                    format!("`{}` is {:?}, not a number", csv.name(k), get(k)),
                 )
             })
         };
         let index = |k: usize| {
             get(k).parse::<u32>().map_err(|_| {
-                bad(
-                    i + 2,
-                    format!("`{}` is {:?}, not an index", header[k], get(k)),
+                csv.bad(
+                    line,
+                    format!("`{}` is {:?}, not an index", csv.name(k), get(k)),
                 )
             })
         };
@@ -187,25 +241,14 @@ pub struct Candidate {
 /// counter-clockwise on screen); a row whose angle is empty clears nothing
 /// and is skipped.
 pub fn read_manual(path: &Path) -> Result<BTreeMap<String, f64>, LabelError> {
-    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
-    let bad = |line: usize, message: String| LabelError::Format {
-        path: path.to_owned(),
-        line,
-        message,
-    };
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().unwrap_or_default().split(',').collect();
-    let col = |name: &str| {
-        header.iter().position(|h| h.trim() == name).ok_or_else(|| {
-            bad(
-                1,
-                format!("no column `{name}` (expected file,theta_image_deg)"),
-            )
-        })
-    };
-    let (file, deg) = (col("file")?, col("theta_image_deg")?);
+    let csv = Csv::read(path)?;
+    const EXPECTED: &str = "file,theta_image_deg";
+    let (file, deg) = (
+        csv.col("file", EXPECTED)?,
+        csv.col("theta_image_deg", EXPECTED)?,
+    );
     let mut out = BTreeMap::new();
-    for (i, l) in lines.enumerate() {
+    for (line, l) in csv.rows() {
         let f: Vec<&str> = l.split(',').map(str::trim).collect();
         let (Some(name), Some(v)) = (f.get(file), f.get(deg)) else {
             continue;
@@ -217,7 +260,7 @@ pub fn read_manual(path: &Path) -> Result<BTreeMap<String, f64>, LabelError> {
             .parse()
             .ok()
             .filter(|d: &f64| d.is_finite())
-            .ok_or_else(|| bad(i + 2, format!("`theta_image_deg` is {v:?}, not an angle")))?;
+            .ok_or_else(|| csv.bad(line, format!("`theta_image_deg` is {v:?}, not an angle")))?;
         out.insert((*name).to_owned(), angle_diff(d.to_radians(), 0.0));
     }
     Ok(out)
