@@ -177,6 +177,18 @@ impl Watch {
     }
 }
 
+/// Logs what the watch has to say: a WARN with the cause and the fix, or
+/// an INFO when poses are valid again.
+pub fn say(note: Option<Note>) {
+    match note {
+        Some(n @ Note::Invalid(r, _)) => {
+            tracing::warn!(reason = r.key(), error_kind = "invalid_poses", "{n}")
+        }
+        Some(n) => tracing::info!("{n}"),
+        None => {}
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

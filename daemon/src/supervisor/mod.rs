@@ -223,17 +223,7 @@ struct Supervisor<'a> {
     invalid: crate::invalid::Watch,
 }
 
-/// Logs what the invalid-pose watch has to say: a WARN with the cause and
-/// the fix, or an INFO when poses are valid again.
-fn say(note: Option<crate::invalid::Note>) {
-    match note {
-        Some(n @ crate::invalid::Note::Invalid(r, _)) => {
-            warn!(reason = r.key(), error_kind = "invalid_poses", "{n}")
-        }
-        Some(n) => info!("{n}"),
-        None => {}
-    }
-}
+use crate::invalid::say;
 
 impl<'a> Supervisor<'a> {
     fn new(opts: &'a RunOptions, notifier: &'a Notifier, ports: &'a Ports) -> Self {
