@@ -166,9 +166,15 @@ distclean: clean
 FOOTAGE    := .deps/media/market-street-1906.mp4 .deps/media/sports2d-demo.mp4
 TEACHER    := .deps/teacher/pose_landmark_full.tflite .deps/teacher/venv/.hde-pins
 
-.PHONY: footage teacher
+.PHONY: footage teacher test-teacher
 footage: $(FOOTAGE)
 teacher: $(TEACHER)
+
+## test-teacher: the pose teacher end to end on real footage (tests/teacher.rs:
+## the Sports2D demo recorded through the pipeline, labelled by
+## `hde-train label --teacher pose --from-motion`, teacher against motion)
+test-teacher: build footage teacher
+	$(CARGO) test --release -p hde-integration-tests --test teacher -- --include-ignored
 
 $(FOOTAGE) &: tools/fetch-footage.sh
 	PYTHON=$(PYTHON) tools/fetch-footage.sh .deps/media
