@@ -16,8 +16,7 @@ use std::time::{Duration, Instant};
 use hde_integration_tests::{repo_root, wait_with_timeout, Instance};
 use hde_scene::Scene;
 use hde_shm_types::{
-    open, pose_status, ActorPose, CameraPose, FrameMeta, Heading, Intrinsics, ServiceNames, Stage,
-    StageStats,
+    open, pose_status, ActorPose, FrameMeta, Heading, ServiceNames, Stage, StageStats,
 };
 use hde_vision::geometry::CameraModel;
 use iceoryx2::prelude::*;
@@ -110,24 +109,14 @@ fn start_sim(port: u16, path: &Path) -> Child {
         .unwrap()
 }
 
-/// The scene's exact camera for frame `seq` (what capture publishes when
-/// the synthetic drone publishes its own pose).
+/// The scene's exact camera for frame `seq`: what capture publishes when
+/// the synthetic drone publishes its own pose.
 fn true_camera(scene: &mut Scene, seq: u64) -> CameraModel {
-    let c = scene.state_at(seq).camera;
-    CameraModel::from_pose(&CameraPose {
-        meta: FrameMeta::default(),
-        intrinsics: Intrinsics {
-            fx: c.fx,
-            fy: c.fy,
-            cx: c.cx,
-            cy: c.cy,
-            distortion: [0.0; 5],
-            width: c.width,
-            height: c.height,
-        },
-        rotation: c.rotation_row_major(),
-        translation: [c.translation.x, c.translation.y, c.translation.z],
-    })
+    let state = scene.state_at(seq);
+    CameraModel::from_pose(&hde_daemon::stages::capture::camera_pose(
+        &state,
+        FrameMeta::default(),
+    ))
     .unwrap()
 }
 
