@@ -269,35 +269,40 @@ pub fn read_manual(path: &Path) -> Result<BTreeMap<String, f64>, LabelError> {
 /// Labels already in `index.csv` that the labeller did not write (no
 /// `used` row of `labels.csv` gives them): hand labels, kept as such.
 pub fn hand_labels_in_index(dir: &Path) -> Result<BTreeMap<String, f64>, LabelError> {
-    let index = dir.join("index.csv");
-    let text = std::fs::read_to_string(&index).map_err(|e| io_err(&index, e))?;
     let mut written = BTreeMap::new();
-    if let Ok(prev) = std::fs::read_to_string(dir.join(LABELS)) {
-        for l in prev.lines().skip(1) {
+    let previous = dir.join(LABELS);
+    if previous.exists() {
+        let csv = Csv::read(&previous)?;
+        let col = |name: &str| csv.col(name, "");
+        let (file, source, theta, verdict) = (
+            col("file")?,
+            col("source")?,
+            col("theta_image")?,
+            col("verdict")?,
+        );
+        for (_, l) in csv.rows() {
             let f: Vec<&str> = l.split(',').collect();
-            let auto = f.get(3).is_some_and(|s| *s != Source::Manual.name());
-            if let (Some(file), Some(t), Some("used"), true) =
-                (f.first(), f.get(4), f.get(6).copied(), auto)
-            {
-                written.insert(file.to_string(), t.to_string());
+            let get = |k: usize| f.get(k).copied().unwrap_or_default();
+            if get(verdict) == "used" && get(source) != Source::Manual.name() {
+                written.insert(get(file).to_owned(), get(theta).to_owned());
             }
         }
     }
+    let index = Csv::read(&dir.join("index.csv"))?;
+    let (file, theta) = (index.col("file", "")?, index.col("theta_image", "")?);
     let mut out = BTreeMap::new();
-    for (i, l) in text.lines().enumerate().skip(1) {
+    for (line, l) in index.rows() {
         let f: Vec<&str> = l.split(',').collect();
-        let (Some(file), Some(t)) = (f.first(), f.get(4)) else {
+        let (Some(name), Some(t)) = (f.get(file), f.get(theta)) else {
             continue;
         };
-        if t.is_empty() || written.get(*file).is_some_and(|w| w == t) {
+        if t.is_empty() || written.get(*name).is_some_and(|w| w == t) {
             continue;
         }
-        let theta: f64 = t.parse().map_err(|_| LabelError::Format {
-            path: index.clone(),
-            line: i + 1,
-            message: format!("`theta_image` is {t:?}, not a number"),
-        })?;
-        out.insert(file.to_string(), theta);
+        let v: f64 = t
+            .parse()
+            .map_err(|_| index.bad(line, format!("`theta_image` is {t:?}, not a number")))?;
+        out.insert((*name).to_owned(), v);
     }
     Ok(out)
 }

@@ -21,7 +21,6 @@
 //! in `labels.csv`.
 
 use std::collections::BTreeMap;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 
@@ -34,6 +33,10 @@ use super::{io_err, Candidate, LabelError, TrackRow};
 
 /// The teacher's answers, cached in the recording.
 pub const ANSWERS: &str = "teacher.jsonl";
+/// How far a labelled foot point may be: the heading at the foot needs
+/// only the ray's direction, so labels go beyond the pipeline's
+/// `raycast.max_range_m` (which guards the planner's positions).
+const LABEL_RANGE_M: f64 = 1e4;
 /// The crops still to ask about, as the script's manifest.
 pub const MANIFEST: &str = "teacher-manifest.jsonl";
 
@@ -225,7 +228,6 @@ pub fn ask(
         )));
     }
     let _ = std::fs::remove_file(&manifest);
-    std::io::stderr().flush().ok();
     read_answers(&answers_path)
 }
 
@@ -342,11 +344,9 @@ fn judge(
     // which is the context square's, and the bottom-centre foot point.
     let centre = (0.5 * (x0 + x1) - 0.5, 0.5 * (y0 + y1) - 0.5);
     let foot = (0.5 * (x0 + x1) - 0.5, y1 - 0.5);
-    let (ground_z, max_range) = cfg.map_or((0.0, 1e4), |c| {
-        (c.raycast.ground_z, c.raycast.max_range_m.max(1e4))
-    });
+    let ground_z = cfg.map_or(0.0, |c| c.raycast.ground_z);
     let across = Vector3::new(a.across[0], a.across[1], a.across[2]);
-    let facing = facing_from_across(cam, centre, foot, across, ground_z, max_range);
+    let facing = facing_from_across(cam, centre, foot, across, ground_z, LABEL_RANGE_M);
     let confidence = a.presence * a.visibility;
     let mut why = Vec::new();
     if a.presence < rule.min_presence {
