@@ -57,11 +57,38 @@ pub struct Decision {
     pub sequence: u32,
     /// Its frame.
     pub frame: u32,
-    /// Every candidate with its verdict (`used`, `rejected: …`,
-    /// `overridden`, `disagrees: …`, `dropped: keep-per-track`).
-    pub candidates: Vec<(Source, Candidate, String)>,
+    /// Every candidate with its verdict.
+    pub candidates: Vec<(Source, Candidate, Verdict)>,
     /// The label: its source and θ_image.
     pub label: Option<(Source, f64)>,
+}
+
+/// What became of a candidate label (its text is `labels.csv`'s
+/// `verdict` column).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Verdict {
+    /// The crop's label.
+    Used,
+    /// Failed its labeller's rules: the reason.
+    Rejected(String),
+    /// Usable, but a label of higher precedence was used.
+    Overridden,
+    /// Teacher and motion disagree by this many degrees: neither is used.
+    Disagrees(f64),
+    /// Used, then dropped by `--keep-per-track`.
+    Dropped,
+}
+
+impl std::fmt::Display for Verdict {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Verdict::Used => f.write_str("used"),
+            Verdict::Rejected(why) => write!(f, "rejected: {why}"),
+            Verdict::Overridden => f.write_str("overridden"),
+            Verdict::Disagrees(deg) => write!(f, "disagrees: teacher and motion {deg:.0}° apart"),
+            Verdict::Dropped => f.write_str("dropped: keep-per-track"),
+        }
+    }
 }
 
 /// The signed difference `a − b` wrapped into (−π, π].
@@ -85,7 +112,8 @@ pub fn choose(
     let mut out: Vec<Decision> = rows
         .iter()
         .map(|r| {
-            let mut cands: Vec<(Source, Candidate, String)> = Vec::new();
+            // Verdicts stay `None` while a candidate is usable.
+            let mut cands: Vec<(Source, Candidate, Option<Verdict>)> = Vec::new();
             if let Some(&t) = manual.get(&r.file) {
                 let c = Candidate {
                     theta_image: t,
@@ -93,53 +121,45 @@ pub fn choose(
                     note: String::new(),
                     rejected: false,
                 };
-                cands.push((Source::Manual, c, String::new()));
+                cands.push((Source::Manual, c, None));
             }
             for (s, m) in [(Source::Teacher, teacher), (Source::Motion, motion)] {
                 if let Some(c) = m.get(&r.file) {
-                    let verdict = if c.rejected {
-                        format!("rejected: {}", c.note)
-                    } else {
-                        String::new()
-                    };
+                    let verdict = c.rejected.then(|| Verdict::Rejected(c.note.clone()));
                     cands.push((s, c.clone(), verdict));
                 }
             }
-            let usable: Vec<usize> = (0..cands.len())
-                .filter(|&i| cands[i].2.is_empty())
-                .collect();
-            let (t, m) = (
-                usable.iter().find(|&&i| cands[i].0 == Source::Teacher),
-                usable.iter().find(|&&i| cands[i].0 == Source::Motion),
-            );
-            let hand = cands.first().is_some_and(|c| c.0 == Source::Manual);
-            if let (Some(&t), Some(&m), false) = (t, m, hand) {
+            let usable = |s: Source| cands.iter().position(|c| c.0 == s && c.2.is_none());
+            let hand = usable(Source::Manual).is_some();
+            if let (Some(t), Some(m), false) =
+                (usable(Source::Teacher), usable(Source::Motion), hand)
+            {
                 let d = angle_diff(cands[t].1.theta_image, cands[m].1.theta_image);
                 if d.abs() > rule.max_disagreement {
-                    let v = format!(
-                        "disagrees: teacher and motion {:.0}° apart",
-                        d.to_degrees().abs()
-                    );
-                    cands[t].2 = v.clone();
-                    cands[m].2 = v;
+                    let v = Verdict::Disagrees(d.to_degrees().abs());
+                    cands[t].2 = Some(v.clone());
+                    cands[m].2 = Some(v);
                 }
             }
-            let chosen = (0..cands.len()).find(|&i| cands[i].2.is_empty());
-            for (i, c) in cands.iter_mut().enumerate() {
-                if c.2.is_empty() {
-                    c.2 = if Some(i) == chosen {
-                        "used"
+            let chosen = cands.iter().position(|c| c.2.is_none());
+            let label = chosen.map(|i| (cands[i].0, cands[i].1.theta_image));
+            let cands = cands
+                .into_iter()
+                .enumerate()
+                .map(|(i, (s, c, v))| {
+                    let v = v.unwrap_or(if Some(i) == chosen {
+                        Verdict::Used
                     } else {
-                        "overridden"
-                    }
-                    .into();
-                }
-            }
+                        Verdict::Overridden
+                    });
+                    (s, c, v)
+                })
+                .collect();
             Decision {
                 file: r.file.clone(),
                 sequence: r.sequence,
                 frame: r.frame,
-                label: chosen.map(|i| (cands[i].0, cands[i].1.theta_image)),
+                label,
                 candidates: cands,
             }
         })
@@ -163,7 +183,7 @@ fn keep_per_track(decisions: &mut [Decision], k: usize) {
     let confidence = |d: &Decision| {
         d.candidates
             .iter()
-            .find(|c| c.2 == "used")
+            .find(|c| c.2 == Verdict::Used)
             .map_or(0.0, |c| c.1.confidence)
     };
     for mut idx in by_seq.into_values() {
@@ -183,8 +203,8 @@ fn keep_per_track(decisions: &mut [Decision], k: usize) {
                 let d = &mut decisions[i];
                 d.label = None;
                 for c in &mut d.candidates {
-                    if c.2 == "used" {
-                        c.2 = "dropped: keep-per-track".into();
+                    if c.2 == Verdict::Used {
+                        c.2 = Verdict::Dropped;
                     }
                 }
             }
@@ -230,11 +250,17 @@ mod tests {
         assert_eq!(label(0), Some((Source::Manual, 57.3)));
         assert_eq!(label(1), Some((Source::Teacher, 10.0)), "20° apart: agree");
         assert_eq!(label(2), None, "100° apart: neither");
-        assert!(d[2].candidates.iter().all(|c| c.2.starts_with("disagrees")));
+        assert!(d[2]
+            .candidates
+            .iter()
+            .all(|c| c.2.to_string() == "disagrees: teacher and motion 100° apart"));
         assert_eq!(label(3), Some((Source::Motion, -20.0)), "teacher rejected");
-        assert!(d[3].candidates[0].2.starts_with("rejected: presence"));
+        assert!(d[3].candidates[0]
+            .2
+            .to_string()
+            .starts_with("rejected: presence"));
         assert_eq!(label(4), None);
-        assert_eq!(d[0].candidates[1].2, "overridden");
+        assert_eq!(d[0].candidates[1].2, Verdict::Overridden);
     }
 
     #[test]
@@ -260,6 +286,6 @@ mod tests {
         // Automatic labels of frames 0-2,4-8 in two stretches (0,1,2,4 and
         // 5,6,7,8): 1 and 5; the hand label at 3 stays.
         assert_eq!(kept, [1, 3, 5]);
-        assert_eq!(d[0].candidates[0].2, "dropped: keep-per-track");
+        assert_eq!(d[0].candidates[0].2, Verdict::Dropped);
     }
 }

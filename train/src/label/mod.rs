@@ -19,7 +19,7 @@ mod choice;
 pub mod motion;
 pub mod teacher;
 
-pub use choice::{angle_diff, choose, ChoiceRule, Decision, Source};
+pub use choice::{angle_diff, choose, ChoiceRule, Decision, Source, Verdict};
 
 pub use motion::{motion_labels, MotionRule};
 
