@@ -32,9 +32,11 @@ $(DETECTOR): tools/fetch-detector.sh .deps/system.stamp
 $(VTEST): tools/fetch-vtest.sh .deps/system.stamp
 	tools/fetch-vtest.sh $(VTEST)
 
-## build: the hde binary, examples and test binaries (release profile)
+## build: the hde binary, examples, the C library (libhde_client_c.so and .a,
+## which the C test links) (release profile)
 build: setup
 	$(CARGO) build --release --workspace --bins --examples
+	$(CARGO) build --release -p hde-client-c
 
 ## run: the whole pipeline on the embedded default (synthetic scene, bundled model)
 run: build
@@ -72,7 +74,7 @@ mavlink-sim: $(MAV_STAMP)
 ## test: formatting, lints and the whole test suite (Rust, then the Python
 ## package's pytest against a running pipeline)
 test: build lint python mavlink-sim
-	$(CARGO) test --release --workspace
+	$(CARGO) test --release --workspace --no-fail-fast
 	$(PY_VENV)/bin/pytest -q client/python/tests
 	$(CARGO) bench --workspace --no-run
 
