@@ -8,7 +8,7 @@ ORT_DIR    := .deps/onnxruntime
 ORT_LIB    := $(ORT_DIR)/libonnxruntime.so.1.31.1
 HDE        := target/release/hde
 
-.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall clean distclean python mavlink-sim
+.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall clean distclean python mavlink-sim label-page-test
 
 all: build
 
@@ -71,11 +71,30 @@ $(MAV_STAMP): tests/requirements-mavlink.txt
 
 mavlink-sim: $(MAV_STAMP)
 
+## label-page-test: the labelling page (`hde-train label DIR --serve`) in a
+## real browser: Debian's chromium and chromium-driver, selenium and pytest
+## (pinned, train/tests/label_page/requirements.txt) in .deps/page-venv
+BROWSER_STAMP := .deps/browser.stamp
+$(BROWSER_STAMP): tools/ensure-system.sh
+	tools/ensure-system.sh chromium chromium-driver
+	touch $@
+PAGE_VENV  := .deps/page-venv
+PAGE_STAMP := $(PAGE_VENV)/.hde-pins
+$(PAGE_STAMP): train/tests/label_page/requirements.txt
+	$(PYTHON) -m venv $(PAGE_VENV)
+	$(PAGE_VENV)/bin/pip install -q -r $<
+	cp $< $@
+
+label-page-test: build $(BROWSER_STAMP) $(PAGE_STAMP)
+	$(PAGE_VENV)/bin/pytest -q train/tests/label_page
+
 ## test: formatting, lints and the whole test suite (Rust, then the Python
-## package's pytest against a running pipeline)
-test: build lint python mavlink-sim
+## package's pytest against a running pipeline, then the labelling page in a
+## browser)
+test: build lint python mavlink-sim $(BROWSER_STAMP) $(PAGE_STAMP)
 	$(CARGO) test --release --workspace --no-fail-fast
 	$(PY_VENV)/bin/pytest -q client/python/tests
+	$(PAGE_VENV)/bin/pytest -q train/tests/label_page
 	$(CARGO) bench --workspace --no-run
 
 ## chaos: the chaos test with 50 random SIGKILLs at 60 fps (make test runs 6)

@@ -1,5 +1,7 @@
 #!/usr/bin/env bash
-# Installs the Debian packages hde needs to build and test, if missing.
+# Installs the Debian packages hde needs to build and test, if missing,
+# and the extra packages named as arguments (e.g. `chromium chromium-driver`
+# for the labelling page's browser test).
 # Idempotent: apt-get runs only when a package is absent.
 set -euo pipefail
 packages=(
@@ -12,6 +14,7 @@ packages=(
   gstreamer1.0-plugins-base gstreamer1.0-plugins-good gstreamer1.0-libav
   gstreamer1.0-tools # gst-launch-1.0 for trying pipelines by hand
   npm               # fetches the detector (tools/fetch-detector.sh)
+  "$@"
 )
 missing=()
 for p in "${packages[@]}"; do

@@ -4,7 +4,7 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::f64::consts::PI;
 
-use super::{Candidate, TrackRow};
+use super::{Candidate, Hand, TrackRow};
 
 /// Where a label comes from.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -104,7 +104,7 @@ pub fn angle_diff(a: f64, b: f64) -> f64 {
 /// The label of every row, by the rules in the module's docs.
 pub fn choose(
     rows: &[TrackRow],
-    manual: &BTreeMap<String, f64>,
+    manual: &BTreeMap<String, Hand>,
     teacher: &BTreeMap<String, Candidate>,
     motion: &BTreeMap<String, Candidate>,
     rule: &ChoiceRule,
@@ -114,11 +114,13 @@ pub fn choose(
         .map(|r| {
             // Verdicts stay `None` while a candidate is usable.
             let mut cands: Vec<(Source, Candidate, Option<Verdict>)> = Vec::new();
-            if let Some(&t) = manual.get(&r.file) {
+            if let Some(h) = manual.get(&r.file) {
+                // A hand rejection is a hand label of no direction: it
+                // wins, and the crop gets no label.
                 let c = Candidate {
-                    theta_image: t,
+                    theta_image: h.theta_image.unwrap_or(f64::NAN),
                     confidence: 1.0,
-                    note: String::new(),
+                    note: h.note.clone(),
                     rejected: false,
                 };
                 cands.push((Source::Manual, c, None));
@@ -142,7 +144,9 @@ pub fn choose(
                 }
             }
             let chosen = cands.iter().position(|c| c.2.is_none());
-            let label = chosen.map(|i| (cands[i].0, cands[i].1.theta_image));
+            let label = chosen
+                .map(|i| (cands[i].0, cands[i].1.theta_image))
+                .filter(|(_, t)| t.is_finite());
             let cands = cands
                 .into_iter()
                 .enumerate()
@@ -230,12 +234,13 @@ mod tests {
     fn hand_beats_teacher_beats_motion_and_a_disagreement_uses_neither() {
         let rows = scripted(0, &[(5, (10.0, 0.0))]);
         let f = |k: usize| rows[k].file.clone();
-        let manual = BTreeMap::from([(f(0), 1.0)]);
+        let manual = BTreeMap::from([(f(0), Hand::set(1.0, "")), (f(4), Hand::reject(""))]);
         let teacher = BTreeMap::from([
             (f(0), cand(10.0, 0.9, false)),
             (f(1), cand(10.0, 0.9, false)),
             (f(2), cand(100.0, 0.9, false)),
             (f(3), cand(100.0, 0.1, true)),
+            (f(4), cand(10.0, 0.9, false)),
         ]);
         let motion = BTreeMap::from([
             (f(1), cand(30.0, 0.5, false)),
@@ -259,7 +264,9 @@ mod tests {
             .2
             .to_string()
             .starts_with("rejected: presence"));
-        assert_eq!(label(4), None);
+        assert_eq!(label(4), None, "rejected by hand");
+        assert_eq!(d[4].candidates[0].2, Verdict::Used);
+        assert_eq!(d[4].candidates[1].2, Verdict::Overridden);
         assert_eq!(d[0].candidates[1].2, Verdict::Overridden);
     }
 
@@ -272,7 +279,7 @@ mod tests {
             .zip(conf)
             .map(|(r, c)| (r.file.clone(), cand(0.0, c, false)))
             .collect();
-        let manual = BTreeMap::from([(rows[3].file.clone(), 0.5)]);
+        let manual = BTreeMap::from([(rows[3].file.clone(), Hand::set(0.5, ""))]);
         let rule = ChoiceRule {
             keep_per_track: Some(2),
             ..ChoiceRule::default()

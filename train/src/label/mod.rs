@@ -16,16 +16,26 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 mod choice;
+pub mod hand;
 pub mod motion;
+mod saved;
+pub mod serve;
 pub mod teacher;
 
 pub use choice::{angle_diff, choose, ChoiceRule, Decision, Source, Verdict};
 
 pub use motion::{motion_labels, MotionRule};
+pub use saved::{read_candidates, read_rule, write_rule, RULE};
 
-/// Hand labels: `file,theta_image_deg` (more columns, e.g. who and when,
-/// are kept by their writer and ignored here).
+/// One labeller's candidates by crop file.
+pub type Candidates = BTreeMap<String, Candidate>;
+
+/// Hand labels: `file,theta_image_deg`, optionally `verdict` (`rejected`:
+/// the crop's automatic label is wrong and it gets none), `who` and `when`
+/// (the labelling page writes all five, [`hand`]).
 pub const MANUAL: &str = "manual.csv";
+/// The note of a hand label typed into `index.csv` itself.
+pub const IN_INDEX: &str = "in index.csv";
 /// Every candidate label and its verdict.
 pub const LABELS: &str = "labels.csv";
 
@@ -82,6 +92,13 @@ pub struct TrackRow {
     pub foot_velocity: Option<(f64, f64)>,
     /// Capture time, seconds (from `capture_ns`, when the file has it).
     pub time_s: Option<f64>,
+    /// The tracker's id (when the file has it).
+    pub track_id: Option<u64>,
+    /// The actor's class (when the file has it).
+    pub class: String,
+    /// Where the context crop lies in the frame: `[left, top, side]`,
+    /// frame pixels (when the file has it).
+    pub context_square: Option<[f64; 3]>,
 }
 
 impl TrackRow {
@@ -172,6 +189,13 @@ pub fn read_tracks(path: &Path) -> Result<Vec<TrackRow>, LabelError> {
     let (fw, fh) = (col("frame_width")?, col("frame_height")?);
     let context = col("context_file")?;
     let time = csv.col("capture_ns", "").ok();
+    let optional = |name: &str| csv.col(name, "").ok();
+    let (track_id, class) = (optional("track_id"), optional("class"));
+    let square = [
+        optional("context_left"),
+        optional("context_top"),
+        optional("context_side"),
+    ];
     let mut rows = Vec::new();
     for (line, l) in csv.rows() {
         if l.trim().is_empty() {
@@ -217,6 +241,18 @@ pub fn read_tracks(path: &Path) -> Result<Vec<TrackRow>, LabelError> {
             time_s: time
                 .and_then(|k| get(k).parse::<u64>().ok())
                 .map(|ns| ns as f64 * 1e-9),
+            track_id: track_id.and_then(|k| get(k).parse().ok()),
+            class: class.map(|k| get(k).to_owned()).unwrap_or_default(),
+            context_square: match square {
+                [Some(l), Some(t), Some(s)] => {
+                    let v = [get(l), get(t), get(s)].map(|v| v.parse::<f64>().ok());
+                    match v {
+                        [Some(l), Some(t), Some(s)] if s > 0.0 => Some([l, t, s]),
+                        _ => None,
+                    }
+                }
+                _ => None,
+            },
         });
     }
     Ok(rows)
@@ -236,54 +272,70 @@ pub struct Candidate {
     pub rejected: bool,
 }
 
+/// A hand label: a direction, or a rejection (the crop's automatic label
+/// is wrong; it gets no label).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Hand {
+    /// θ_image, radians; `None`: rejected.
+    pub theta_image: Option<f64>,
+    /// Who set it, when, from where (`labels.csv`'s note).
+    pub note: String,
+}
+
+impl Hand {
+    /// A direction set by hand.
+    pub fn set(theta_image: f64, note: &str) -> Hand {
+        Hand {
+            theta_image: Some(theta_image),
+            note: note.to_owned(),
+        }
+    }
+
+    /// A crop rejected by hand.
+    pub fn reject(note: &str) -> Hand {
+        Hand {
+            theta_image: None,
+            note: note.to_owned(),
+        }
+    }
+}
+
 /// Reads hand labels: a CSV with a header naming `file` and
 /// `theta_image_deg` (θ_image in degrees, 0 = facing image right,
-/// counter-clockwise on screen); a row whose angle is empty clears nothing
-/// and is skipped.
-pub fn read_manual(path: &Path) -> Result<BTreeMap<String, f64>, LabelError> {
-    let csv = Csv::read(path)?;
-    const EXPECTED: &str = "file,theta_image_deg";
-    let (file, deg) = (
-        csv.col("file", EXPECTED)?,
-        csv.col("theta_image_deg", EXPECTED)?,
-    );
-    let mut out = BTreeMap::new();
-    for (line, l) in csv.rows() {
-        let f: Vec<&str> = l.split(',').map(str::trim).collect();
-        let (Some(name), Some(v)) = (f.get(file), f.get(deg)) else {
-            continue;
-        };
-        if name.is_empty() || v.is_empty() {
-            continue;
-        }
-        let d: f64 = v
-            .parse()
-            .ok()
-            .filter(|d: &f64| d.is_finite())
-            .ok_or_else(|| csv.bad(line, format!("`theta_image_deg` is {v:?}, not an angle")))?;
-        out.insert((*name).to_owned(), angle_diff(d.to_radians(), 0.0));
-    }
-    Ok(out)
+/// counter-clockwise on screen) and optionally `verdict`, `who`, `when`. A
+/// row whose verdict is `rejected` rejects the crop; any other row whose
+/// angle is empty clears nothing and is skipped.
+pub fn read_manual(path: &Path) -> Result<BTreeMap<String, Hand>, LabelError> {
+    Ok(hand::read(path)?
+        .into_iter()
+        .filter_map(|(file, row)| Some((file, row.hand()?)))
+        .collect())
 }
 
 /// Labels already in `index.csv` that the labeller did not write (no
-/// `used` row of `labels.csv` gives them): hand labels, kept as such.
-pub fn hand_labels_in_index(dir: &Path) -> Result<BTreeMap<String, f64>, LabelError> {
+/// `used` row of `labels.csv` gives them, other than one that came from
+/// `index.csv` itself): hand labels, kept as such. Those that came from a
+/// hand-label file are not: the file is read again.
+pub fn hand_labels_in_index(dir: &Path) -> Result<BTreeMap<String, Hand>, LabelError> {
     let mut written = BTreeMap::new();
     let previous = dir.join(LABELS);
     if previous.exists() {
         let csv = Csv::read(&previous)?;
         let col = |name: &str| csv.col(name, "");
-        let (file, source, theta, verdict) = (
+        let (file, source, theta, verdict, note) = (
             col("file")?,
             col("source")?,
             col("theta_image")?,
             col("verdict")?,
+            col("note")?,
         );
         for (_, l) in csv.rows() {
             let f: Vec<&str> = l.split(',').collect();
             let get = |k: usize| f.get(k).copied().unwrap_or_default();
-            if get(verdict) == "used" && get(source) != Source::Manual.name() {
+            // An empty note: a hand label of the time before notes.
+            let from_index = get(source) == Source::Manual.name()
+                && (get(note).is_empty() || get(note) == IN_INDEX);
+            if get(verdict) == "used" && !from_index {
                 written.insert(get(file).to_owned(), get(theta).to_owned());
             }
         }
@@ -302,7 +354,7 @@ pub fn hand_labels_in_index(dir: &Path) -> Result<BTreeMap<String, f64>, LabelEr
         let v: f64 = t
             .parse()
             .map_err(|_| index.bad(line, format!("`theta_image` is {t:?}, not a number")))?;
-        out.insert((*name).to_owned(), v);
+        out.insert((*name).to_owned(), Hand::set(v, IN_INDEX));
     }
     Ok(out)
 }
@@ -373,7 +425,11 @@ fn theta_text(t: f64) -> String {
 }
 
 fn replace(path: &Path, text: &str) -> Result<(), LabelError> {
-    let part = path.with_extension("csv.part");
+    replace_as(path, text, "csv.part")
+}
+
+pub(crate) fn replace_as(path: &Path, text: &str, part: &str) -> Result<(), LabelError> {
+    let part = path.with_extension(part);
     std::fs::write(&part, text).map_err(|e| io_err(path, e))?;
     std::fs::rename(&part, path).map_err(|e| io_err(path, e))
 }
@@ -399,6 +455,9 @@ pub(crate) mod tests {
                     context_file: None,
                     foot_velocity: (frame > 0).then_some(v),
                     time_s: Some(0.1 * frame as f64),
+                    track_id: Some(u64::from(sequence)),
+                    class: "person".into(),
+                    context_square: None,
                 });
             }
         }
@@ -487,12 +546,21 @@ pub(crate) mod tests {
         )
         .unwrap();
         let m = read_manual(&p).unwrap();
-        assert!((m["a.png"] - PI / 2.0).abs() < 1e-12);
+        let theta = |f: &str| m[f].theta_image.unwrap();
+        assert!((theta("a.png") - PI / 2.0).abs() < 1e-12);
         assert!(
-            (m["c.png"] + PI / 2.0).abs() < 1e-12,
+            (theta("c.png") + PI / 2.0).abs() < 1e-12,
             "wrapped into (-180, 180]"
         );
         assert!(!m.contains_key("b.png"));
+        std::fs::write(
+            &p,
+            "file,theta_image_deg,verdict,who,when\na.png,,rejected,ana,2026-12-17T14:00:00Z\n",
+        )
+        .unwrap();
+        let m = read_manual(&p).unwrap();
+        assert_eq!(m["a.png"].theta_image, None);
+        assert_eq!(m["a.png"].note, "rejected by ana at 2026-12-17T14:00:00Z");
         std::fs::write(&p, "file,theta_image_deg\na.png,north\n").unwrap();
         let e = read_manual(&p).unwrap_err().to_string();
         assert!(e.contains(":2: `theta_image_deg` is \"north\""), "{e}");

@@ -12,6 +12,7 @@ use hde_train::train::{TrainConfig, Trainer};
 use indicatif::{ProgressBar, ProgressStyle};
 
 mod experiment;
+mod label;
 mod table2;
 
 use experiment::ExperimentCommand;
@@ -45,8 +46,9 @@ enum Command {
     /// wins, then the teacher's where it passes its rules and agrees with
     /// the motion, then the motion's. Writes DIR/index.csv's labels
     /// (labels already there that it did not write count as hand labels)
-    /// and every candidate with its verdict into DIR/labels.csv.
-    Label(LabelArgs),
+    /// and every candidate with its verdict into DIR/labels.csv. With
+    /// --serve, a local web page to check and set the labels by hand.
+    Label(label::LabelArgs),
     /// Split a labelled recording by track into a training and a
     /// validation set (index files naming the recording's crops; nothing
     /// is copied), clearing labels listed as wrong.
@@ -84,58 +86,6 @@ enum Command {
 }
 
 #[derive(Args)]
-struct LabelArgs {
-    /// The recording folder (crops/, context/, index.csv, tracks.csv,
-    /// sessions.jsonl).
-    dir: PathBuf,
-    /// Label from the foot point's motion (fixed cameras only).
-    #[arg(long, required_unless_present_any = ["teacher", "manual"])]
-    from_motion: bool,
-    /// Label with a pose teacher: `pose` is MediaPipe BlazePose (full)
-    /// through tools/pose_teacher.py (`make teacher` installs it); its
-    /// answers are cached in DIR/teacher.jsonl.
-    #[arg(long, value_enum)]
-    teacher: Option<TeacherKind>,
-    /// Hand labels, a CSV with columns file,theta_image_deg (default:
-    /// DIR/manual.csv when it exists). They override every other label.
-    #[arg(long, value_name = "FILE")]
-    manual: Option<PathBuf>,
-    /// Keep at most K automatic labels per track, spread over it, the
-    /// surest of each stretch (to train with few labels, as the paper's
-    /// six per video); hand labels are all kept.
-    #[arg(long, value_name = "K")]
-    keep_per_track: Option<usize>,
-    /// Slowest motion labelled, box heights per second.
-    #[arg(long, default_value_t = 0.25)]
-    min_speed: f64,
-    /// Seconds on each side of a crop whose foot velocities are averaged
-    /// (a stride, two steps, takes about a second: the bob of each step
-    /// averages out).
-    #[arg(long, default_value_t = 0.5)]
-    half_window_s: f64,
-    /// Least pose presence of a teacher label.
-    #[arg(long, default_value_t = 0.5)]
-    min_presence: f64,
-    /// Least visibility of each shoulder and hip of a teacher label.
-    #[arg(long, default_value_t = 0.5)]
-    min_visibility: f64,
-    /// Use teacher labels whose mirrored crop disagrees too (by default
-    /// they are rejected: the teacher's front/back flips show that way).
-    #[arg(long)]
-    no_mirror_check: bool,
-    /// Teacher and motion further apart than this many degrees: neither
-    /// label is used.
-    #[arg(long, default_value_t = 45.0)]
-    max_disagreement_deg: f64,
-    /// The teacher's Python interpreter.
-    #[arg(long, default_value = ".deps/teacher/venv/bin/python")]
-    teacher_python: PathBuf,
-    /// The teacher's model.
-    #[arg(long, default_value = ".deps/teacher/pose_landmark_full.tflite")]
-    teacher_model: PathBuf,
-}
-
-#[derive(Args)]
 struct SplitArgs {
     /// The labelled recording (its index.csv).
     dir: PathBuf,
@@ -155,13 +105,6 @@ struct SplitArgs {
     /// Output folder of the validation side.
     #[arg(long)]
     val: PathBuf,
-}
-
-/// The pose teachers `label --teacher` knows.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-enum TeacherKind {
-    /// MediaPipe BlazePose (full), 3-D world landmarks.
-    Pose,
 }
 
 #[derive(Args)]
@@ -312,74 +255,6 @@ fn gen(a: GenArgs) -> Result<()> {
         data.crops.len(),
         spec.sequences,
         a.out.display()
-    );
-    Ok(())
-}
-
-fn label(a: LabelArgs) -> Result<()> {
-    use hde_train::label::{self, teacher, ChoiceRule, MotionRule};
-    let rows = label::read_tracks(&a.dir.join("tracks.csv"))?;
-    let motion = if a.from_motion {
-        let rule = MotionRule {
-            half_window_s: a.half_window_s,
-            min_speed: a.min_speed,
-        };
-        label::motion_labels(&rows, &rule)
-    } else {
-        Default::default()
-    };
-    let teacher = match a.teacher {
-        Some(TeacherKind::Pose) => {
-            let cmd = teacher::TeacherCommand {
-                python: a.teacher_python.clone(),
-                model: a.teacher_model.clone(),
-                ..Default::default()
-            };
-            let answers = teacher::ask(&a.dir, &rows, &cmd)?;
-            let cameras = teacher::Cameras::read(&a.dir)?;
-            let rule = teacher::TeacherRule {
-                min_presence: a.min_presence,
-                min_visibility: a.min_visibility,
-                require_mirror: !a.no_mirror_check,
-                ..Default::default()
-            };
-            teacher::teacher_labels(&rows, &answers, &cameras, &rule)
-        }
-        None => Default::default(),
-    };
-    let mut manual = label::hand_labels_in_index(&a.dir)?;
-    let manual_file = a.manual.clone().or_else(|| {
-        let p = a.dir.join(label::MANUAL);
-        p.exists().then_some(p)
-    });
-    if let Some(p) = &manual_file {
-        manual.extend(label::read_manual(p).with_context(|| format!("--manual {}", p.display()))?);
-    }
-    let rule = ChoiceRule {
-        max_disagreement: a.max_disagreement_deg.to_radians(),
-        keep_per_track: a.keep_per_track,
-    };
-    let decisions = label::choose(&rows, &manual, &teacher, &motion, &rule);
-    let counts = label::write_labels(&a.dir, &decisions)?;
-    let rejected = teacher.values().filter(|c| c.rejected).count();
-    let labelled: usize = counts.values().sum();
-    let by: Vec<String> = counts
-        .iter()
-        .map(|(s, n)| format!("{n} {}", s.name()))
-        .collect();
-    eprintln!(
-        "{labelled} of {} crops labelled ({}); teacher: {} answers, {rejected} rejected; \
-         motion: {} crops fast enough; written to {} and {}",
-        rows.len(),
-        if by.is_empty() {
-            "none".into()
-        } else {
-            by.join(", ")
-        },
-        teacher.len(),
-        motion.len(),
-        a.dir.join("index.csv").display(),
-        a.dir.join(label::LABELS).display()
     );
     Ok(())
 }
@@ -591,7 +466,7 @@ fn main() -> Result<()> {
         Command::Train(a) => train(a),
         Command::Eval(a) => eval(a),
         Command::Widen(a) => widen(a),
-        Command::Label(a) => label(a),
+        Command::Label(a) => label::run(a),
         Command::Split(a) => split(a),
         Command::Export {
             checkpoint: None,
