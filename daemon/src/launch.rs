@@ -1,7 +1,7 @@
 //! The launch contract between `hde run` (the supervisor) and the processes
 //! it starts (`hde stage <name>`, `hde annotate`): the environment a child
-//! gets, the exit status by which a capture says its source is gone for
-//! good, the order stages start in and how often they report. Both sides
+//! gets, the exit statuses by which a capture says its source is gone for
+//! good or its frames do not fit in `/dev/shm`, the order stages start in and how often they report. Both sides
 //! use this module and nothing of each other (`docs/architecture.md`,
 //! "Startup and cleanup").
 
@@ -25,6 +25,12 @@ pub const RESTARTS_ENV: &str = "HDE_RESTARTS";
 /// missing file, a bad pipeline string, a recording that is corrupt): the
 /// supervisor ends the run with an error instead of restarting it.
 pub const SOURCE_FAILED_EXIT: u8 = 3;
+
+/// Exit status of `hde stage capture` when `/dev/shm` cannot hold its
+/// frames (at the first frame, or a frame size that grew mid-stream;
+/// `crate::shm_budget`): a restart would meet the same frames, so the
+/// supervisor ends the run with an error instead of restarting it.
+pub const SHM_TOO_SMALL_EXIT: u8 = 4;
 
 /// How often each stage publishes its stats.
 pub const STATS_PERIOD: Duration = Duration::from_secs(1);

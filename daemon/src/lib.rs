@@ -26,6 +26,7 @@ pub mod notify;
 pub mod procfs;
 pub mod quantile;
 pub mod record;
+pub mod shm_budget;
 pub mod signals;
 pub mod source;
 pub mod stages;

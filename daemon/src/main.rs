@@ -454,6 +454,10 @@ fn stage(args: StageArgs) -> Result<ExitCode> {
             tracing::error!(error_kind = "source_failed", "stage capture failed: {e}");
             return Ok(ExitCode::from(stages::SOURCE_FAILED_EXIT));
         }
+        Err(stages::StageError::ShmTooSmall(e)) => {
+            tracing::error!(error_kind = "shm_too_small", "{e}");
+            return Ok(ExitCode::from(stages::SHM_TOO_SMALL_EXIT));
+        }
         Err(e) => return Err(e).with_context(|| format!("stage {} failed", stage.name())),
     };
     match exit {

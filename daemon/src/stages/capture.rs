@@ -13,6 +13,7 @@
 //! which continues the sequence instead of starting over. `capture_ns` of a
 //! synthetic frame is the instant its rendering completed (its "receipt").
 
+use std::alloc::Layout;
 use std::time::Duration;
 
 use hde_scene::{ActorKind, FrameState, Scene, Truth};
@@ -28,6 +29,7 @@ use super::{
     publish_err, wait_once, waitset, ws_err, StageCtx, StageError, StageExit, STATS_PERIOD,
 };
 use crate::ipc::{self, StatsReporter, Svc};
+use crate::shm_budget::{self, Need, TooSmall};
 use crate::source::{self, FrameSource, Next, OpenError, RawFrame, SourceOptions, SourceUri};
 use hde_config::Config;
 
@@ -43,6 +45,8 @@ pub fn run(cfg: &Config, epoch_ns: Option<u64>) -> Result<StageExit, StageError>
     let mut scene = Scene::new(scene_cfg)?;
     let class = actor_class(scene.config().actor);
 
+    // Before a segment exists: /dev/shm must hold them (or no SIGBUS later).
+    shm_budget::enforce(&Need::capture(cfg, (w as u32, h as u32), w * h * 3), cfg)?;
     let ctx = StageCtx::new(cfg, "capture")?;
     let n = &ctx.names;
     let frames =
@@ -351,6 +355,8 @@ fn run_real(cfg: &Config, uri: &SourceUri, epoch_ns: Option<u64>) -> Result<Stag
     let stall = Duration::from_millis(cfg.source.stall_timeout_ms);
     let first = first_frame(src.as_mut(), &cfg.source.uri, stall).map_err(failed)?;
     info!(source = %cfg.source.uri, width = first.width, height = first.height, "first frame received");
+    let mut size = FrameSize::new(&first.view(), first.data.len());
+    shm_budget::enforce(&Need::capture(cfg, size.size, first.data.len()), cfg)?;
 
     let ctx = StageCtx::new(cfg, "capture")?;
     let n = &ctx.names;
@@ -381,7 +387,6 @@ fn run_real(cfg: &Config, uri: &SourceUri, epoch_ns: Option<u64>) -> Result<Stag
         frames_name: n.frames(),
         pose_name: n.camera_pose(),
     };
-    let mut size = (first.width, first.height);
     out.publish(&first.view(), seq, &mut stats)?;
     seq += 1;
     drop(first);
@@ -424,9 +429,10 @@ fn run_real(cfg: &Config, uri: &SourceUri, epoch_ns: Option<u64>) -> Result<Stag
                     stalled = false;
                 }
                 last_frame = std::time::Instant::now();
-                if (f.width, f.height) != size {
-                    info!(seq, from = %format!("{}x{}", size.0, size.1), to = %format!("{}x{}", f.width, f.height), "frame size changed; the stages follow");
-                    size = (f.width, f.height);
+                if let Err(e) = size.follow(&f, seq, cfg) {
+                    stats.stats.errors += 1;
+                    stats.publish(StageState::Stopping);
+                    return Err(e.into());
                 }
                 out.publish(&f, seq, &mut stats)?;
                 seq += 1;
@@ -466,6 +472,46 @@ impl OwnedFrame {
     }
 }
 
+/// The bytes of `f` loaned into shared memory: every row at the source's
+/// stride but the last, which ends at its last pixel.
+fn loan_len(f: &RawFrame<'_>) -> usize {
+    f.stride * (f.height as usize).saturating_sub(1) + 3 * f.width as usize
+}
+
+/// A real source's frame size and the chunk its frames segment has now.
+struct FrameSize {
+    size: (u32, u32),
+    chunk: Layout,
+}
+
+impl FrameSize {
+    /// For the first frame, whose `len` bytes size the segment.
+    fn new(f: &RawFrame<'_>, len: usize) -> FrameSize {
+        FrameSize {
+            size: (f.width, f.height),
+            chunk: shm_budget::frames_chunk(len),
+        }
+    }
+
+    /// Follows a frame size change: a frame that no longer fits the
+    /// segment's chunk makes iceoryx2 create a larger segment, which
+    /// `/dev/shm` must hold beside the old one (until its samples return).
+    fn follow(&mut self, f: &RawFrame<'_>, seq: u64, cfg: &Config) -> Result<(), TooSmall> {
+        let to = (f.width, f.height);
+        if to == self.size {
+            return Ok(());
+        }
+        let len = loan_len(f);
+        if let Some(need) = Need::growth(self.chunk, self.size, to, len) {
+            shm_budget::enforce(&need, cfg)?;
+            self.chunk = shm_budget::grown_frames_chunk(self.chunk, len).unwrap_or(self.chunk);
+        }
+        info!(seq, from = %format!("{}x{}", self.size.0, self.size.1), to = %format!("{}x{}", to.0, to.1), "frame size changed; the stages follow");
+        self.size = to;
+        Ok(())
+    }
+}
+
 /// The ports a real source's frames go out on.
 struct Publisher<'a> {
     frames: &'a ipc::Output<[u8], FrameHeader>,
@@ -487,7 +533,7 @@ impl Publisher<'_> {
     ) -> Result<(), StageError> {
         let t0 = monotonic_ns();
         let _span = debug_span!("capture", seq).entered();
-        let len = f.stride * (f.height as usize - 1) + 3 * f.width as usize;
+        let len = loan_len(f);
         let sample = self
             .frames
             .publisher

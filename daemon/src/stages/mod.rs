@@ -18,7 +18,7 @@ use iceoryx2::waitset::{WaitSetAttachmentId, WaitSetRunResult};
 
 use crate::ipc::{Cause, IpcError, StatsReporter, Svc};
 
-pub use crate::launch::{SOURCE_FAILED_EXIT, STATS_PERIOD};
+pub use crate::launch::{SHM_TOO_SMALL_EXIT, SOURCE_FAILED_EXIT, STATS_PERIOD};
 pub(crate) use crate::signals::{accept_termination, termination_requested};
 
 /// Why a stage stopped.
@@ -60,6 +60,9 @@ pub enum StageError {
         /// A missing file, a bad pipeline, a recording that broke.
         permanent: bool,
     },
+    /// `/dev/shm` cannot hold capture's frames (see [`SHM_TOO_SMALL_EXIT`]).
+    #[error(transparent)]
+    ShmTooSmall(#[from] crate::shm_budget::TooSmall),
     /// The stage's WaitSet failed (creating, attaching or waiting).
     #[error("the stage's WaitSet failed")]
     WaitSet(#[source] Cause),

@@ -12,7 +12,7 @@ use nix::unistd::Pid;
 use tracing::warn;
 
 use super::SupervisorError;
-use crate::launch::{CONFIG_ENV, EPOCH_ENV, RESTARTS_ENV, SOURCE_FAILED_EXIT};
+use crate::launch::{CONFIG_ENV, EPOCH_ENV, RESTARTS_ENV, SHM_TOO_SMALL_EXIT, SOURCE_FAILED_EXIT};
 
 /// A stage that ran at least this long before it died restarts after the
 /// shortest delay again: it was not crash-looping.
@@ -248,9 +248,38 @@ pub(crate) fn terminate_with_timeout(
     killed
 }
 
-/// Whether a capture exited with [`SOURCE_FAILED_EXIT`].
-pub(crate) fn is_source_failure(status: ExitStatus) -> bool {
-    status.code() == Some(i32::from(SOURCE_FAILED_EXIT))
+/// Why a capture that exited with `status` must not be restarted, if it
+/// must not: its source `uri` is gone for good ([`SOURCE_FAILED_EXIT`]), or
+/// `/dev/shm` cannot hold its frames ([`SHM_TOO_SMALL_EXIT`]; its own error
+/// line says what they need and what is free). `starting`: it failed during
+/// start-up. Returns the log's `error_kind` and the reason.
+pub(crate) fn capture_fatal(
+    status: ExitStatus,
+    uri: &str,
+    starting: bool,
+) -> Option<(&'static str, String)> {
+    let code = status.code()?;
+    if code == i32::from(SOURCE_FAILED_EXIT) {
+        Some((
+            "source_failed",
+            if starting {
+                format!("the source {uri} cannot be opened")
+            } else {
+                format!(
+                    "the source {uri} failed and cannot be restarted (see the capture log above)"
+                )
+            },
+        ))
+    } else if code == i32::from(SHM_TOO_SMALL_EXIT) {
+        Some((
+            "shm_too_small",
+            "/dev/shm cannot hold the source's frames (capture's error above says what they \
+             need and what is free); capture is not restarted"
+                .into(),
+        ))
+    } else {
+        None
+    }
 }
 
 /// An exit status in words: `exit code 2`, `killed by SIGKILL`.

@@ -38,9 +38,7 @@ use crate::quantile::quantile_of;
 use crate::signals::stop_requested;
 use crate::summary::{Recorder, Summary};
 use book::StatsBook;
-use children::{
-    describe, is_source_failure, terminate_with_timeout, Backoff, Launcher, StageProcess,
-};
+use children::{capture_fatal, describe, terminate_with_timeout, Backoff, Launcher, StageProcess};
 pub use cleanup::{clean_dead_nodes, remaining_services};
 use health::{Health, StageView};
 use wake::{Ports, Wakeups, Woke};
@@ -66,6 +64,9 @@ pub enum SupervisorError {
     /// The instance prefix does not make valid service names.
     #[error("instance.prefix")]
     Prefix(#[from] NameError),
+    /// `/dev/shm` (or iceoryx2's root path) cannot hold the pipeline.
+    #[error(transparent)]
+    ShmTooSmall(#[from] crate::shm_budget::TooSmall),
     /// Another supervisor owns the prefix.
     #[error("another `hde run` (pid {pid}) is already running with prefix {prefix:?}; stop it or use another --prefix")]
     AlreadyRunning {
@@ -145,6 +146,8 @@ pub fn run(opts: &RunOptions) -> Result<Summary, SupervisorError> {
             "removed resources of dead nodes from an earlier run"
         );
     }
+    // Before any segment exists, or a stage dies of SIGBUS later.
+    crate::shm_budget::enforce(&crate::shm_budget::Need::pipeline(cfg), cfg)?;
     // Every port is dropped with the supervisor, before the clean-up.
     let summary = {
         let ports = Ports::open(cfg)?;
@@ -340,11 +343,9 @@ impl<'a> Supervisor<'a> {
             if let Some(status) = exited {
                 p.child = None;
                 self.stop_children();
-                let reason = if is_source_failure(status) {
-                    format!("the source {} cannot be opened", self.cfg().source.uri)
-                } else {
-                    describe(status)
-                };
+                let reason = capture_fatal(status, &self.cfg().source.uri, true)
+                    .filter(|_| stage == Stage::Capture)
+                    .map_or_else(|| describe(status), |(_, why)| why);
                 return Err(SupervisorError::Startup {
                     stage: stage.name(),
                     reason,
@@ -453,19 +454,16 @@ impl<'a> Supervisor<'a> {
         let Some(Ok(Some(status))) = p.child.as_mut().map(|c| c.try_wait()) else {
             return;
         };
-        if p.stage == Stage::Capture && (status.success() || is_source_failure(status)) {
+        let fatal = capture_fatal(status, &opts.config.source.uri, false);
+        if p.stage == Stage::Capture && (status.success() || fatal.is_some()) {
             p.child = None;
             self.finished_at = Some(now);
-            if status.success() {
-                info!("source finished");
-            } else {
-                let e = format!(
-                    "the source {} failed and cannot be restarted (see the capture log above)",
-                    opts.config.source.uri
-                );
-                error!(error_kind = "source_failed", "{e}; ending the run");
+            if let Some((error_kind, e)) = fatal {
+                error!(error_kind, "{e}; ending the run");
                 self.health.error(e.clone());
                 self.source_error = Some(e);
+            } else {
+                info!("source finished");
             }
             return;
         }
