@@ -200,10 +200,12 @@ fn a_bad_pipeline_string_ends_the_run_with_gstreamers_reason() {
 
 #[test]
 fn a_frame_size_change_mid_stream_reaches_every_stage_without_loss() {
-    // 15 frames at 320x240, then 15 at 640x480, through the detector.
+    // 15 frames at 640x480, then 15 at 320x240, through the detector, at
+    // 10 fps: the detector (tens of ms a frame, more while other tests run
+    // beside it) takes every frame, so a drop would be the size change's.
     let inst = Instance::new("caps", "[detect]\nmode = \"on\"\n");
-    let src = "gst:videotestsrc num-buffers=15 pattern=ball ! video/x-raw,width=640,height=480,framerate=30/1 ! c. \
-               videotestsrc num-buffers=15 pattern=ball ! video/x-raw,width=320,height=240,framerate=30/1 ! concat name=c";
+    let src = "gst:videotestsrc num-buffers=15 pattern=ball ! video/x-raw,width=640,height=480,framerate=10/1 ! c. \
+               videotestsrc num-buffers=15 pattern=ball ! video/x-raw,width=320,height=240,framerate=10/1 ! concat name=c";
     let out = run(&inst, &["--source", src]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");

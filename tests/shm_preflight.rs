@@ -153,11 +153,12 @@ fn a_resolution_that_fits_in_the_same_tmpfs_runs_and_produces_poses() {
 }
 
 /// `n` frames at `w1 × h1`, then `m` at `w2 × h2`, from GStreamer's test
-/// source.
+/// source, at 10 fps: the detector takes every frame even beside other
+/// tests, so a drop would be the size change's.
 fn growing_source(n: u32, (w1, h1): (u32, u32), m: u32, (w2, h2): (u32, u32)) -> String {
     format!(
-        "gst:videotestsrc num-buffers={n} pattern=ball ! video/x-raw,width={w1},height={h1},framerate=30/1 ! c. \
-         videotestsrc num-buffers={m} pattern=ball ! video/x-raw,width={w2},height={h2},framerate=30/1 ! c. \
+        "gst:videotestsrc num-buffers={n} pattern=ball ! video/x-raw,width={w1},height={h1},framerate=10/1 ! c. \
+         videotestsrc num-buffers={m} pattern=ball ! video/x-raw,width={w2},height={h2},framerate=10/1 ! c. \
          concat name=c"
     )
 }
