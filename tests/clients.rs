@@ -95,6 +95,40 @@ fn slow_and_stuck_planners_do_not_stall_or_grow_the_pipeline() {
     inst.assert_clean();
 }
 
+#[test]
+fn looking_at_the_health_between_reads_loses_no_pose() {
+    let inst = Instance::new("clienthealth", "[source]\nfps = 30.0\n");
+    let mut run = inst.spawn_run(&["--frames", "120"]);
+    let mut c = inst.client();
+    let mut seqs = Vec::new();
+    let t0 = Instant::now();
+    loop {
+        match c.wait_each(Duration::from_millis(500)).unwrap() {
+            Some(p) => seqs.push(p.meta.seq),
+            None if run.try_wait().unwrap().is_some() => break,
+            None => {}
+        }
+        // A planner's loop: read, look at the health, work. The first
+        // reads are slow, so poses queue up while it looks.
+        let _ = c.health();
+        if seqs.len() <= 10 {
+            std::thread::sleep(Duration::from_millis(100));
+        }
+        assert!(t0.elapsed() < Duration::from_secs(60), "no end");
+    }
+    let s = last_json_line(&mut run);
+    let dropped = s["dropped"].as_u64().unwrap_or(u64::MAX);
+    assert!(seqs.len() >= 60, "{} poses: {s}", seqs.len());
+    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "{seqs:?}");
+    let missing = seqs[seqs.len() - 1] - seqs[0] + 1 - seqs.len() as u64;
+    assert!(
+        missing <= dropped,
+        "wait_each skipped {missing} poses after health(), the pipeline dropped {dropped}: {seqs:?}"
+    );
+    drop(c);
+    inst.assert_clean();
+}
+
 extern "C" fn note_signal(_: nix::libc::c_int) {}
 
 #[test]

@@ -24,6 +24,7 @@
 //! A [`PoseSubscriber`] owns iceoryx2 ports, which are bound to the thread
 //! that created them: create it on the planner thread that reads it.
 
+use std::collections::VecDeque;
 use std::time::Duration;
 
 use hde_shm_types::open::{self, OpenError};
@@ -183,6 +184,7 @@ impl PoseSubscriberBuilder {
             listener,
             service,
             latest: None,
+            pending: VecDeque::new(),
             received: 0,
             gaps: 0,
             stale_after: self.stale_after,
@@ -220,11 +222,18 @@ pub struct PoseSubscriber {
     listener: Listener<ipc::Service>,
     service: PubSubFactory<ipc::Service, ActorPose, ()>,
     latest: Option<ActorPose>,
+    /// Poses `health` took off the queue that `wait_each` has not given
+    /// yet (oldest first, at most [`PENDING`]).
+    pending: VecDeque<ActorPose>,
     received: u64,
     gaps: u64,
     stale_after: Duration,
     _node: Node<ipc::Service>,
 }
+
+/// Poses kept for `wait_each` after `health` looked (two seconds at 30 fps;
+/// a planner that never calls `wait_each` keeps only these).
+const PENDING: usize = 64;
 
 impl PoseSubscriber {
     fn receive_err(&self, e: impl std::error::Error + Send + Sync + 'static) -> ClientError {
@@ -239,13 +248,26 @@ impl PoseSubscriber {
         PoseSubscriberBuilder::default()
     }
 
-    /// Takes every pose that arrived; returns the newest of them.
+    /// Takes every pose that arrived (and those kept for `wait_each`);
+    /// returns the newest of them.
     fn drain(&mut self) -> Result<Option<ActorPose>, ClientError> {
-        let mut newest = None;
-        while let Some(p) = self.next()? {
+        let mut newest = self.pending.drain(..).next_back();
+        while let Some(p) = self.receive()? {
             newest = Some(p);
         }
         Ok(newest)
+    }
+
+    /// Takes every pose that arrived and keeps it for `wait_each`: looking
+    /// at the health loses no pose.
+    fn collect(&mut self) -> Result<(), ClientError> {
+        while let Some(p) = self.receive()? {
+            if self.pending.len() == PENDING {
+                self.pending.pop_front();
+            }
+            self.pending.push_back(p);
+        }
+        Ok(())
     }
 
     /// The newest pose received so far (valid or flagged), without waiting.
@@ -256,6 +278,14 @@ impl PoseSubscriber {
 
     /// Takes the next pose in order, if one is queued.
     fn next(&mut self) -> Result<Option<ActorPose>, ClientError> {
+        match self.pending.pop_front() {
+            Some(p) => Ok(Some(p)),
+            None => self.receive(),
+        }
+    }
+
+    /// Takes the next pose off the service's queue, counting it.
+    fn receive(&mut self) -> Result<Option<ActorPose>, ClientError> {
         let Some(s) = self.subscriber.receive().map_err(|e| self.receive_err(e))? else {
             return Ok(None);
         };
@@ -329,10 +359,15 @@ impl PoseSubscriber {
         self.gaps
     }
 
-    /// Freshness of the stream right now.
+    /// Freshness of the stream right now. The poses that arrived are taken
+    /// off the queue to see the newest, and kept for [`wait_each`]
+    /// (at most 64): looking at the health between `wait_each` calls loses
+    /// no pose.
+    ///
+    /// [`wait_each`]: PoseSubscriber::wait_each
     pub fn health(&mut self) -> Health {
-        // A failed drain leaves the last known pose; health still answers.
-        let _ = self.drain();
+        // A failed receive leaves the last known pose; health still answers.
+        let _ = self.collect();
         let age = self.age();
         if !self.pipeline_alive() {
             return Health::PipelineDown { age };

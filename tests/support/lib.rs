@@ -294,8 +294,44 @@ impl Instance {
     }
 }
 
+/// The pids of the processes whose command line names `needle`.
+fn processes_naming(needle: &str) -> Vec<i32> {
+    let Ok(rd) = std::fs::read_dir("/proc") else {
+        return Vec::new();
+    };
+    let me = std::process::id() as i32;
+    rd.flatten()
+        .filter_map(|e| e.file_name().to_str()?.parse::<i32>().ok())
+        .filter(|&pid| pid != me)
+        .filter(|pid| {
+            std::fs::read(format!("/proc/{pid}/cmdline"))
+                .is_ok_and(|c| String::from_utf8_lossy(&c).contains(needle))
+        })
+        .collect()
+}
+
 impl Drop for Instance {
     fn drop(&mut self) {
+        // A test that failed half-way may leave its `hde run` behind: stop
+        // it (it stops its stages), so it does not load the tests after it.
+        let config = self.config.display().to_string();
+        let left = processes_naming(&config);
+        for &pid in &left {
+            let _ = nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(pid),
+                nix::sys::signal::Signal::SIGTERM,
+            );
+        }
+        let t0 = Instant::now();
+        while !processes_naming(&config).is_empty() && t0.elapsed() < Duration::from_secs(10) {
+            std::thread::sleep(Duration::from_millis(50));
+        }
+        for pid in processes_naming(&config) {
+            let _ = nix::sys::signal::kill(
+                nix::unistd::Pid::from_raw(pid),
+                nix::sys::signal::Signal::SIGKILL,
+            );
+        }
         let _ = std::fs::remove_dir_all(&self.dir);
         if let Ok(rd) = std::fs::read_dir("/dev/shm") {
             for e in rd.flatten() {

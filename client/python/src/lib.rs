@@ -350,7 +350,9 @@ impl PoseSubscriber {
         self.wait_with(py, timeout_s, hde_client::PoseSubscriber::wait_each)
     }
 
-    /// Freshness of the stream right now (a `Health`).
+    /// Freshness of the stream right now (a `Health`). The poses that
+    /// arrived meanwhile are kept for `wait_each` (at most 64): looking at
+    /// the health between reads loses no pose.
     fn health(&mut self) -> Health {
         self.inner.health().into()
     }

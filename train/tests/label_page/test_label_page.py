@@ -43,10 +43,19 @@ def record(tmp_path):
     config.write_text(f'[instance]\nprefix = "lp{os.getpid()}_{n}"\n'
                       f'iceoryx2_prefix = "hdelp{os.getpid()}x{n}_"\n')
     data = tmp_path / "rec"
-    for frames in ("40", "30"):
-        subprocess.run([str(HDE), "run", "--quiet", "--frames", frames, "--record-tracks",
-                        str(data), "--config", str(config)],
-                       cwd=ROOT, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    iox = f"hdelp{os.getpid()}x{n}_"
+    try:
+        for frames in ("40", "30"):
+            subprocess.run([str(HDE), "run", "--quiet", "--frames", frames, "--record-tracks",
+                            str(data), "--config", str(config)],
+                           cwd=ROOT, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    finally:
+        # iceoryx2's node counter of the private domain is all that stays.
+        for f in Path("/dev/shm").glob(f"{iox}*.global_mgmt"):
+            f.unlink()
+    left = [f for d in ("/dev/shm", "/tmp/iceoryx2") if Path(d).is_dir()
+            for f in Path(d).rglob(f"{iox}*")]
+    assert not left, left
     subprocess.run([str(HDE_TRAIN), "label", str(data), "--from-motion"],
                    cwd=ROOT, check=True, capture_output=True)
     return data
