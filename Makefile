@@ -8,7 +8,7 @@ ORT_DIR    := .deps/onnxruntime
 ORT_LIB    := $(ORT_DIR)/libonnxruntime.so.1.31.1
 HDE        := target/release/hde
 
-.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall clean distclean python mavlink-sim label-page-test
+.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall deb deb-amd64 deb-arm64 clean distclean python mavlink-sim label-page-test
 
 all: build
 
@@ -156,6 +156,30 @@ install: build
 
 uninstall:
 	DESTDIR="$(DESTDIR)" PREFIX="$(PREFIX)" deploy/install.sh --uninstall
+
+## deb: the Debian packages target/deb/hde_<version>_amd64.deb and
+## hde_<version>_arm64.deb (tools/deb.sh over a staged deploy/install.sh,
+## decision 0010), each checked by lintian (deploy/debian/lintian-overrides).
+## deb-amd64 packages the release binary of `make build`; deb-arm64
+## (tools/deb-arm64.sh) sets up the cross toolchain, the arm64 sysroot and
+## ONNX Runtime, cross-builds the binary and smoke-tests the package under
+## qemu-user (tools/qemu-smoke.sh)
+DEB_VERSION   := $(shell sed -n '/^\[workspace.package\]/,/^\[/s/^version *= *"\(.*\)"/\1/p' Cargo.toml)
+LINTIAN       := lintian --pedantic --display-info --fail-on error,warning,info,pedantic
+LINTIAN_STAMP := .deps/lintian.stamp
+$(LINTIAN_STAMP): tools/ensure-system.sh
+	tools/ensure-system.sh lintian
+	touch $@
+
+deb: deb-amd64 deb-arm64
+
+deb-amd64: build $(LINTIAN_STAMP)
+	tools/deb.sh amd64
+	$(LINTIAN) target/deb/hde_$(DEB_VERSION)_amd64.deb
+
+deb-arm64: setup $(LINTIAN_STAMP)
+	tools/deb-arm64.sh
+	$(LINTIAN) target/deb/hde_$(DEB_VERSION)_arm64.deb
 
 ## lint: formatting, clippy (workspace lints: no unwrap/expect outside tests,
 ## every unsafe block explained, documented libraries), cargo deny (licences,

@@ -1,16 +1,17 @@
 #!/usr/bin/env bash
 # Installs hde as a systemd service: the binary, the ONNX Runtime library
-# with its licence, the default model, the config, the unit, its sysusers
-# and tmpfiles entries.
+# with its licence, the default model, the person / vehicle detector with
+# its licence, the config, the unit, its sysusers and tmpfiles entries.
 #
 #   deploy/install.sh               install (make install)
 #   deploy/install.sh --uninstall   remove what it installed (make uninstall)
 #
 # Environment: DESTDIR (staging root, default none), PREFIX (default
-# /usr/local), HDE_BIN (default target/release/hde). Idempotent: an edited
-# /etc/hde/hde.toml is never overwritten (the new default goes beside it
-# as hde.toml.new). The `hde` user is created, and systemd told, only when
-# DESTDIR is empty.
+# /usr/local), HDE_BIN (default target/release/hde), ORT_DIR (default
+# .deps/onnxruntime; tools/deb.sh passes another architecture's).
+# Idempotent: an edited /etc/hde/hde.toml is never overwritten (the new
+# default goes beside it as hde.toml.new). The `hde` user is created, and
+# systemd told, only when DESTDIR is empty.
 set -euo pipefail
 
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
@@ -20,9 +21,11 @@ DESTDIR="${DESTDIR:-}"
 DESTDIR="${DESTDIR%/}"
 HDE_BIN="${HDE_BIN:-$ROOT/target/release/hde}"
 ORT_VERSION=1.31.1
-ORT_DIR="$ROOT/.deps/onnxruntime"
+ORT_DIR="${ORT_DIR:-$ROOT/.deps/onnxruntime}"
 ORT_LIB="libonnxruntime.so.$ORT_VERSION"
 MODEL=heading-mobilenet-a025
+DETECTOR_DIR="$ROOT/.deps/models"
+DETECTOR=ssd-mobilenetv2-oidv4
 
 # The daemon finds the library and the model beside its executable:
 # <bin>/../lib/hde/ and <bin>/../share/hde/models/ (daemon/src/paths.rs).
@@ -48,6 +51,8 @@ FILES=(
   "$LIBDIR/ONNXRUNTIME-ThirdPartyNotices.txt"
   "$MODELDIR/$MODEL.onnx"
   "$MODELDIR/$MODEL.md"
+  "$MODELDIR/$DETECTOR.onnx"
+  "$MODELDIR/$DETECTOR.LICENSE"
   "$DOCDIR/README.md"
   "$UNITDIR/hde.service"
   "$SYSUSERSDIR/hde.conf"
@@ -99,8 +104,9 @@ uninstall() {
 install_all() {
   [ -x "$HDE_BIN" ] || die "$HDE_BIN is missing: run \`make build\` first"
   [ -f "$ORT_DIR/$ORT_LIB" ] || die "$ORT_DIR/$ORT_LIB is missing: run \`make setup\` first"
-  for f in LICENSE ThirdPartyNotices.txt; do
-    [ -f "$ORT_DIR/$f" ] || die "$ORT_DIR/$f is missing: run \`make setup\` first"
+  for f in "$ORT_DIR/LICENSE" "$ORT_DIR/ThirdPartyNotices.txt" \
+    "$DETECTOR_DIR/$DETECTOR.onnx" "$DETECTOR_DIR/$DETECTOR.LICENSE"; do
+    [ -f "$f" ] || die "$f is missing: run \`make setup\` first"
   done
   put "$HDE_BIN" "$BINDIR/hde" 0755
   put "$ORT_DIR/$ORT_LIB" "$LIBDIR/$ORT_LIB" 0644
@@ -108,6 +114,8 @@ install_all() {
   put "$ORT_DIR/ThirdPartyNotices.txt" "$LIBDIR/ONNXRUNTIME-ThirdPartyNotices.txt" 0644
   put "$ROOT/models/$MODEL.onnx" "$MODELDIR/$MODEL.onnx" 0644
   put "$ROOT/models/$MODEL.md" "$MODELDIR/$MODEL.md" 0644
+  put "$DETECTOR_DIR/$DETECTOR.onnx" "$MODELDIR/$DETECTOR.onnx" 0644
+  put "$DETECTOR_DIR/$DETECTOR.LICENSE" "$MODELDIR/$DETECTOR.LICENSE" 0644
   put "$ROOT/README.md" "$DOCDIR/README.md" 0644
   put "$ROOT/deploy/hde.sysusers.conf" "$SYSUSERSDIR/hde.conf" 0644
   put "$ROOT/deploy/hde.tmpfiles.conf" "$TMPFILESDIR/hde.conf" 0644

@@ -63,6 +63,8 @@ fn install_is_complete_idempotent_keeps_an_edited_config_and_uninstalls() {
         "usr/local/share/doc/hde/README.md",
         "usr/local/share/hde/models/heading-mobilenet-a025.md",
         "usr/local/share/hde/models/heading-mobilenet-a025.onnx",
+        "usr/local/share/hde/models/ssd-mobilenetv2-oidv4.LICENSE",
+        "usr/local/share/hde/models/ssd-mobilenetv2-oidv4.onnx",
     ]
     .iter()
     .map(PathBuf::from)

@@ -10,6 +10,7 @@ packages=(
   python3-pip       # fetches the ONNX Runtime wheel from PyPI
   fonts-dejavu-core # text in hde-train's report plots
   systemd           # systemd-analyze verify/security of deploy/hde.service (tests/install.rs)
+  dpkg-dev binutils # dpkg-shlibdeps, strip: the amd64 package of tests/deb.rs (tools/deb.sh)
   libgstreamer1.0-dev libgstreamer-plugins-base1.0-dev  # file:/gst: capture sources
   gstreamer1.0-plugins-base gstreamer1.0-plugins-good gstreamer1.0-libav
   gstreamer1.0-tools # gst-launch-1.0 for trying pipelines by hand
