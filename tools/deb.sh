@@ -69,7 +69,10 @@ stage="$work/debian/hde"
 
 # 1. The files: what `make install PREFIX=/usr` installs.
 DESTDIR="$stage" PREFIX=/usr HDE_BIN="$HDE_BIN" ORT_DIR="$ORT_DIR" \
-  "$ROOT/deploy/install.sh" 2>/dev/null
+  "$ROOT/deploy/install.sh" 2>"$work/install.log" || {
+  cat "$work/install.log" >&2
+  die "deploy/install.sh failed"
+}
 "$STRIP" --remove-section=.comment --remove-section=.note "$stage/usr/bin/hde"
 # ONNX Runtime as the wheel has it (already stripped), less its compiler
 # notes; its licence and notices go where Debian keeps documentation.
