@@ -319,13 +319,25 @@ fn a_killed_supervisor_leaves_resources_that_the_next_run_cleans() {
         .collect();
     signal(run.id() as i32, Signal::SIGKILL);
     let _ = run.wait();
-    // The stages stop with their parent (PR_SET_PDEATHSIG).
+    // The stages stop with their parent (PR_SET_PDEATHSIG). A stage that
+    // exited stays a zombie until whoever inherited it reaps it: that is
+    // gone too.
+    let alive = |pid: i32| {
+        std::fs::read_to_string(format!("/proc/{pid}/stat")).is_ok_and(|st| {
+            st.rsplit_once(')')
+                .is_some_and(|(_, rest)| !rest.trim_start().starts_with(['Z', 'X']))
+        })
+    };
     let t0 = Instant::now();
     for pid in stages {
-        while std::path::Path::new(&format!("/proc/{pid}")).exists() {
+        while alive(pid) {
+            // A stage still starting acts on it once its wait set exists
+            // (termination signals are blocked until then): seconds on a
+            // loaded machine.
             assert!(
-                t0.elapsed() < Duration::from_secs(10),
-                "stage {pid} outlived the supervisor"
+                t0.elapsed() < Duration::from_secs(30),
+                "stage {pid} outlived the supervisor: {:?}",
+                std::fs::read_to_string(format!("/proc/{pid}/stat"))
             );
             std::thread::sleep(Duration::from_millis(20));
         }

@@ -196,13 +196,20 @@ impl Launcher {
 /// (the mask survives exec).
 fn child_of_supervisor(cmd: &mut Command) {
     let mask = crate::signals::termination_signals();
+    let supervisor = nix::unistd::getpid();
     // SAFETY: the closure runs between fork and exec in the child, where
-    // only async-signal-safe calls are allowed: setpgid, prctl and
-    // sigprocmask are, and it allocates nothing (the mask is copied in).
+    // only async-signal-safe calls are allowed: setpgid, prctl, getppid and
+    // sigprocmask are, and it allocates nothing (the mask and the pid are
+    // copied in; the error is made from a raw errno).
     unsafe {
         cmd.pre_exec(move || {
             nix::unistd::setpgid(Pid::from_raw(0), Pid::from_raw(0))?;
             nix::sys::prctl::set_pdeathsig(Signal::SIGTERM)?;
+            // A supervisor killed between fork and prctl sends no signal:
+            // the child is already someone else's and must not start.
+            if nix::unistd::getppid() != supervisor {
+                return Err(std::io::Error::from_raw_os_error(nix::libc::ESRCH));
+            }
             nix::sys::signal::sigprocmask(
                 nix::sys::signal::SigmaskHow::SIG_BLOCK,
                 Some(&mask),
