@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Output, Stdio};
 use std::time::{Duration, Instant};
 
-use hde_integration_tests::{repo_root, wait_with_timeout, Instance};
+use hde_integration_tests::{repo_root, summary_of, wait_with_timeout, Instance};
 
 fn vtest() -> PathBuf {
     let p = repo_root().join(".deps/media/vtest.avi");
@@ -42,17 +42,6 @@ fn run(inst: &Instance, args: &[&str]) -> Output {
         .stderr(Stdio::piped())
         .output()
         .expect("start hde run")
-}
-
-fn summary(out: &Output) -> serde_json::Value {
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let last = stdout.lines().last().unwrap_or_default();
-    serde_json::from_str(last).unwrap_or_else(|e| {
-        panic!(
-            "last line {last:?} is not JSON: {e}\nstderr:\n{}",
-            String::from_utf8_lossy(&out.stderr)
-        )
-    })
 }
 
 /// Width and height from a PNG's IHDR chunk.
@@ -209,7 +198,7 @@ fn a_frame_size_change_mid_stream_reaches_every_stage_without_loss() {
     let out = run(&inst, &["--source", src]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
-    let s = summary(&out);
+    let s = summary_of(&out);
     assert_eq!(s["frames"], 30, "{s}\n{err}");
     // Every frame got its boxes (none: no one in a test pattern) from the
     // detector across the change: nothing unaccounted for.
@@ -231,7 +220,7 @@ fn a_stalling_source_is_reported_and_the_run_goes_on() {
     let out = run(&inst, &["--source", src, "--frames", "3"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
-    assert_eq!(summary(&out)["frames"], 3);
+    assert_eq!(summary_of(&out)["frames"], 3);
     assert!(err.contains("the source stalled"), "{err}");
     assert!(err.contains("the source resumed"), "{err}");
     inst.assert_clean();
@@ -260,7 +249,7 @@ fn a_video_corrupt_in_the_middle_loses_only_the_corrupt_frames() {
     let out = run(&inst, &["--source", &uri]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
-    let s = summary(&out);
+    let s = summary_of(&out);
     let (frames, lost) = (
         s["frames"].as_u64().unwrap(),
         s["source_skipped"].as_u64().unwrap(),
@@ -307,7 +296,7 @@ fn an_external_trackers_boxes_drive_the_pipeline_without_the_detector() {
     let out = run(&inst, &["--source", src]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
-    let s = summary(&out);
+    let s = summary_of(&out);
     assert_eq!(s["frames"], 30, "{s}");
     assert_eq!(s["poses"], 30, "{s}\n{err}");
     assert_eq!(s["dropped"], 0, "{s}");
@@ -471,7 +460,7 @@ fn the_documented_vtest_recording_holds_no_reserved_frame() {
     );
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{}\n{log}", out.status);
-    let s = summary(&out);
+    let s = summary_of(&out);
     assert_eq!(s["frames"], 350, "{s}");
     // No frame missing from the stream: seq is the file's frame index.
     assert_eq!(s["source_skipped"], 0, "{s}");

@@ -6,12 +6,11 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::Duration;
 
-use hde_integration_tests::{repo_root, Instance};
+use hde_integration_tests::Instance;
 use hde_shm_types::{open, CropHeader, ServiceNames, CROP_SIZE, CROP_TENSOR_LEN};
 use iceoryx2::prelude::*;
 
@@ -386,21 +385,12 @@ fn a_full_disk_stops_the_recording_not_the_run() {
     // the namespace).
     let script = "mount -t tmpfs -o size=1m hde-record-test \"$0\" || exit 99; \
                   \"$@\"; rc=$?; cp -r \"$0\" \"$0.copy\"; exit $rc";
-    let out = std::process::Command::new("unshare")
-        .args(["-m", "sh", "-c", script])
-        .arg(&dir)
-        .arg(hde_integration_tests::hde())
-        .args(["run", "--quiet", "--frames", "120", "--record-tracks"])
-        .arg(&dir)
-        .arg("--config")
-        .arg(&inst.config)
-        .current_dir(repo_root())
-        .env_remove("HDE_CONFIG_TOML")
-        .env_remove("HDE_CONFIG")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .output()
-        .expect("run hde under unshare");
+    let d = dir.to_str().unwrap();
+    let out = inst.run_in_mount_namespace(
+        script,
+        dir.as_os_str(),
+        &["--frames", "120", "--record-tracks", d],
+    );
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{}\n{log}", out.status);
     let stdout = String::from_utf8_lossy(&out.stdout);

@@ -11,11 +11,11 @@
 //! `unshare -m` needs root (or CAP_SYS_ADMIN); where it is refused these
 //! tests fail saying so, never pass without having run. CI runs as root.
 
-use std::process::{Command, Output, Stdio};
+use std::process::Output;
 use std::time::{Duration, Instant};
 
 use hde_daemon::shm_budget::{mib, Need};
-use hde_integration_tests::{hde, repo_root, Instance};
+use hde_integration_tests::{summary_of, Instance};
 
 /// `hde run --quiet ARGS` of `inst` in a private mount namespace with a
 /// `size_mib` tmpfs on `/dev/shm`. What the run left in that `/dev/shm`
@@ -28,20 +28,7 @@ fn run_in_small_shm(inst: &Instance, size_mib: u32, args: &[&str]) -> (Output, D
          ls /dev/shm | grep -v 'global_mgmt$' | sed 's/^/shm-left: /' >&2; exit $rc"
     );
     let t0 = Instant::now();
-    let out = Command::new("unshare")
-        .args(["-m", "--propagation", "private", "sh", "-c", &script, "sh"])
-        .arg(hde())
-        .args(["run", "--quiet"])
-        .args(args)
-        .arg("--config")
-        .arg(&inst.config)
-        .current_dir(repo_root())
-        .env_remove("HDE_CONFIG_TOML")
-        .env_remove("HDE_CONFIG")
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .output()
-        .expect("run unshare");
+    let out = inst.run_in_mount_namespace(&script, "sh".as_ref(), args);
     let took = t0.elapsed();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(
@@ -55,17 +42,6 @@ fn run_in_small_shm(inst: &Instance, size_mib: u32, args: &[&str]) -> (Output, D
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
-}
-
-fn summary(out: &Output) -> serde_json::Value {
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    let last = stdout.lines().last().unwrap_or_default();
-    serde_json::from_str(last).unwrap_or_else(|e| {
-        panic!(
-            "last line {last:?} is not JSON: {e}\nstderr:\n{}",
-            stderr(out)
-        )
-    })
 }
 
 /// The lines of `log` that refuse for lack of room.
@@ -140,7 +116,7 @@ fn a_resolution_that_fits_in_the_same_tmpfs_runs_and_produces_poses() {
     let (out, _) = run_in_small_shm(&inst, 64, &["--frames", "60"]);
     let log = stderr(&out);
     assert!(out.status.success(), "{log}");
-    let s = summary(&out);
+    let s = summary_of(&out);
     assert_eq!(s["frames"], 60, "{s}");
     assert!(s["poses"].as_u64().unwrap_or(0) >= 55, "{s}");
     assert_eq!(s["restarts"], 0, "{s}");
@@ -191,7 +167,7 @@ fn frames_that_grow_mid_stream_beyond_the_tmpfs_stop_the_run_in_one_line() {
     assert!(line.contains("MiB free (of 64.0 MiB)"), "{line}");
     assert!(line.contains("--shm-size="), "{line}");
     // The run stopped: not restarted, what was captured went through.
-    let s = summary(&out);
+    let s = summary_of(&out);
     assert_eq!(s["frames"], 15, "{s}\n{log}");
     assert_eq!(s["dropped"], 0, "{s}\n{log}");
     assert_eq!(s["restarts"], 0, "{s}");
@@ -217,7 +193,7 @@ fn frames_that_grow_mid_stream_within_the_tmpfs_go_on() {
     let (out, _) = run_in_small_shm(&inst, 64, &["--source", &src]);
     let log = stderr(&out);
     assert!(out.status.success(), "{log}");
-    assert_eq!(summary(&out)["frames"], 30, "{log}");
+    assert_eq!(summary_of(&out)["frames"], 30, "{log}");
     assert!(
         log.contains("frame size changed; the stages follow"),
         "{log}"

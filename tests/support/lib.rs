@@ -105,6 +105,34 @@ impl Instance {
         c
     }
 
+    /// `hde run --quiet ARGS` of this instance inside a private mount
+    /// namespace (`unshare -m`), under the shell `script`, which gets
+    /// `arg0` as `$0` and the hde command line as `"$@"`: it mounts what
+    /// the test needs (a small tmpfs), runs `"$@"`, and may look at what
+    /// is left before the namespace goes. Needs root or CAP_SYS_ADMIN.
+    pub fn run_in_mount_namespace(
+        &self,
+        script: &str,
+        arg0: &std::ffi::OsStr,
+        args: &[&str],
+    ) -> Output {
+        Command::new("unshare")
+            .args(["-m", "sh", "-c", script])
+            .arg(arg0)
+            .arg(hde())
+            .args(["run", "--quiet"])
+            .args(args)
+            .arg("--config")
+            .arg(&self.config)
+            .current_dir(repo_root())
+            .env_remove("HDE_CONFIG_TOML")
+            .env_remove("HDE_CONFIG")
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .output()
+            .expect("run hde under unshare")
+    }
+
     /// Runs `hde run --frames N` to completion.
     pub fn run_frames(&self, frames: u64, extra_args: &[&str]) -> (serde_json::Value, Output) {
         let n = frames.to_string();
@@ -116,17 +144,14 @@ impl Instance {
             .stderr(Stdio::piped())
             .output()
             .expect("start hde run");
-        let stdout = String::from_utf8_lossy(&out.stdout);
         assert!(
             out.status.success(),
-            "hde run failed: {}\nstdout:\n{stdout}\nstderr:\n{}",
+            "hde run failed: {}\nstdout:\n{}\nstderr:\n{}",
             out.status,
+            String::from_utf8_lossy(&out.stdout),
             String::from_utf8_lossy(&out.stderr)
         );
-        let last = stdout.lines().last().unwrap_or_default();
-        let json = serde_json::from_str(last)
-            .unwrap_or_else(|e| panic!("last line {last:?} is not JSON: {e}"));
-        (json, out)
+        (summary_of(&out), out)
     }
 
     /// Starts `hde run` (no frame limit) in the background.
@@ -366,6 +391,18 @@ pub fn wait_with_timeout(child: &mut Child, timeout: Duration) -> std::process::
 }
 
 /// Reads the last line of a finished child's stdout as JSON.
+/// The summary JSON of a finished `hde run`: the last line of its stdout.
+pub fn summary_of(out: &Output) -> serde_json::Value {
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    let last = stdout.lines().last().unwrap_or_default();
+    serde_json::from_str(last).unwrap_or_else(|e| {
+        panic!(
+            "last line {last:?} is not JSON: {e}\nstderr:\n{}",
+            String::from_utf8_lossy(&out.stderr)
+        )
+    })
+}
+
 pub fn last_json_line(child: &mut Child) -> serde_json::Value {
     use std::io::Read;
     let mut s = String::new();
