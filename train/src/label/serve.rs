@@ -25,8 +25,8 @@ use serde_json::{json, Value};
 
 use super::hand::{self, Edit, HandRow};
 use super::{
-    choose, hand_labels_in_index, read_candidates, read_manual, read_rule, read_tracks,
-    write_labels, Candidate, ChoiceRule, Decision, Hand, LabelError, TrackRow, MANUAL,
+    choose, hand_labels_in_index, read_candidates, read_rule, read_tracks, write_labels, Candidate,
+    ChoiceRule, Decision, Hand, LabelError, TrackRow, MANUAL,
 };
 
 const PAGE: &str = include_str!("page.html");
@@ -86,24 +86,25 @@ impl Dataset {
             decisions: Vec::new(),
             images,
         };
-        ds.decide()?;
-        Ok(ds)
-    }
-
-    /// The decisions from the candidates and the hand labels on disk now.
-    fn decide(&mut self) -> Result<(), LabelError> {
-        let path = self.dir.join(MANUAL);
-        self.hand = if path.exists() {
+        let path = dir.join(MANUAL);
+        let rows = if path.exists() {
             hand::read(&path)?
         } else {
             BTreeMap::new()
         };
+        ds.decide(rows);
+        Ok(ds)
+    }
+
+    /// The decisions from the candidates and the hand-label file's `rows`.
+    fn decide(&mut self, rows: BTreeMap<String, HandRow>) {
         let mut manual = self.in_index.clone();
-        if path.exists() {
-            manual.extend(read_manual(&path)?);
-        }
+        manual.extend(
+            rows.iter()
+                .filter_map(|(f, r)| Some((f.clone(), r.hand()?))),
+        );
+        self.hand = rows;
         self.decisions = choose(&self.rows, &manual, &self.teacher, &self.motion, &self.rule);
-        Ok(())
     }
 
     /// Applies one change and writes the labels.
@@ -120,35 +121,43 @@ impl Dataset {
             // clears it.
             self.in_index.remove(file);
         }
-        hand::apply(&self.dir.join(MANUAL), file, edit, who, SystemTime::now())?;
-        self.decide()?;
+        let rows = hand::apply(&self.dir.join(MANUAL), file, edit, who, SystemTime::now())?;
+        self.decide(rows);
         write_labels(&self.dir, &self.decisions)?;
         Ok(())
     }
 
     /// Every track: sequence, track id, class, crops, labelled, checked.
     pub fn summary(&self) -> Value {
-        let mut tracks: BTreeMap<u32, (Option<u64>, &str, usize, usize, usize)> = BTreeMap::new();
+        // Per track: id, class, then crops, labelled, checked.
+        let mut tracks: BTreeMap<u32, (Option<u64>, &str, [usize; 3])> = BTreeMap::new();
+        let mut total = [0usize; 3];
         for (r, d) in self.rows.iter().zip(&self.decisions) {
+            let counts = [
+                1,
+                usize::from(d.label.is_some()),
+                usize::from(self.hand.contains_key(&r.file)),
+            ];
             let t = tracks
                 .entry(r.sequence)
-                .or_insert((r.track_id, r.class.as_str(), 0, 0, 0));
-            t.2 += 1;
-            t.3 += usize::from(d.label.is_some());
-            t.4 += usize::from(self.hand.contains_key(&r.file));
+                .or_insert((r.track_id, r.class.as_str(), [0; 3]));
+            for k in 0..3 {
+                t.2[k] += counts[k];
+                total[k] += counts[k];
+            }
         }
         let list: Vec<Value> = tracks
             .iter()
-            .map(|(s, (id, class, n, labelled, checked))| {
+            .map(|(s, (id, class, [n, labelled, checked]))| {
                 json!({"sequence": s, "track_id": id, "class": class, "crops": n,
                        "labelled": labelled, "checked": checked})
             })
             .collect();
-        let sum = |k: usize| -> usize { tracks.values().map(|t| [t.2, t.3, t.4][k]).sum() };
+        let [n, labelled, checked] = total;
         json!({
             "dataset": self.dir.file_name().map(|n| n.to_string_lossy().into_owned()),
             "tracks": list,
-            "progress": {"total": sum(0), "labelled": sum(1), "checked": sum(2)},
+            "progress": {"total": n, "labelled": labelled, "checked": checked},
         })
     }
 
