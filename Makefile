@@ -13,11 +13,14 @@ HDE        := target/release/hde
 all: build
 
 DETECTOR   := .deps/models/ssd-mobilenetv2-oidv4.onnx
+DETECTOR_INT8 := .deps/models/ssd-mobilenetv2-oidv4.int8.onnx
 VTEST      := .deps/media/vtest.avi
 
 ## setup: system packages, the ONNX Runtime library, the person / vehicle
-## detector (npm @mediapipe/objectron, converted to ONNX) and the test video
-setup: .deps/system.stamp $(ORT_LIB) $(DETECTOR) $(VTEST)
+## detector (npm @mediapipe/objectron, converted to ONNX, and its static
+## int8 quantization calibrated on frames 0-349 of the test video) and the
+## test video
+setup: .deps/system.stamp $(ORT_LIB) $(DETECTOR) $(DETECTOR_INT8) $(VTEST)
 
 .deps/system.stamp: tools/ensure-system.sh
 	tools/ensure-system.sh
@@ -28,6 +31,9 @@ $(ORT_LIB): tools/fetch-onnxruntime.sh
 
 $(DETECTOR): tools/fetch-detector.sh .deps/system.stamp
 	PYTHON=$(PYTHON) tools/fetch-detector.sh $(DETECTOR)
+
+$(DETECTOR_INT8): tools/quantize-detector.sh $(DETECTOR) $(VTEST)
+	tools/quantize-detector.sh $(DETECTOR_INT8) $(DETECTOR) $(VTEST)
 
 $(VTEST): tools/fetch-vtest.sh .deps/system.stamp
 	tools/fetch-vtest.sh $(VTEST)

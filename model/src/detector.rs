@@ -3,17 +3,33 @@
 //! [`hde_vision::detection`] (pure, tested without a runtime).
 
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
 use hde_shm_types::PixelBox;
 use hde_vision::detection::{
-    actor_class, anchors, decode, preprocess, Anchor, AnchorOptions, DecodeParams, RawDetection,
-    INPUT_SIZE,
+    actor_class, anchors, decode, Anchor, AnchorOptions, DecodeParams, RawDetection, Resize,
 };
 use hde_vision::tracker::Observation;
 use ort::session::Session;
 use ort::value::{TensorElementType, TensorRef, ValueType};
 
-use crate::heading::{open_session, ModelError};
+use crate::heading::{open_session, ModelError, SessionOptions};
+
+/// Where the last [`Detector::detect`] spent its time, ns.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DetectTimes {
+    /// The frame resized and normalised into the input tensor.
+    pub preprocess_ns: u64,
+    /// ONNX Runtime's run.
+    pub run_ns: u64,
+    /// Boxes decoded, thresholded and suppressed.
+    pub decode_ns: u64,
+}
+
+/// Smallest side of a square detector input accepted.
+const MIN_INPUT: i64 = 64;
+/// Largest.
+const MAX_INPUT: i64 = 1024;
 
 /// A loaded detector.
 pub struct Detector {
@@ -25,7 +41,12 @@ pub struct Detector {
     num_classes: usize,
     anchors: Vec<Anchor>,
     params: DecodeParams,
+    /// Side of the square input.
+    side: usize,
+    /// The taps for the last frame size.
+    resize: Option<Resize>,
     buf: Vec<f32>,
+    times: DetectTimes,
     /// FNV-1a of the model file.
     pub id: u64,
     /// The file.
@@ -34,16 +55,26 @@ pub struct Detector {
 
 impl Detector {
     /// Loads the model and works out its tensors: one float input of
-    /// `[1, 300, 300, 3]` or `[1, 3, 300, 300]`, and two outputs, the box
-    /// regressions `[1, anchors, 4]` and the class logits
-    /// `[1, anchors, classes]`.
+    /// `[1, 300, 300, 3]` or `[1, 3, 300, 300]` (or another square side:
+    /// the anchors follow it), and two outputs, the box regressions
+    /// `[1, anchors, 4]` and the class logits `[1, anchors, classes]`.
     pub fn load(
         library: &Path,
         path: &Path,
         threads: usize,
         params: DecodeParams,
     ) -> Result<Detector, ModelError> {
-        let (session, id) = open_session(library, path, threads)?;
+        Self::load_with(library, path, &SessionOptions::threads(threads), params)
+    }
+
+    /// [`Detector::load`] with every session option.
+    pub fn load_with(
+        library: &Path,
+        path: &Path,
+        opts: &SessionOptions,
+        params: DecodeParams,
+    ) -> Result<Detector, ModelError> {
+        let (session, id) = open_session(library, path, opts)?;
         let load_err = |reason: String| ModelError::Load {
             path: path.to_owned(),
             reason,
@@ -63,23 +94,26 @@ impl Detector {
         let [input] = session.inputs() else {
             return Err(not_ssd(format!("{} inputs", session.inputs().len())));
         };
-        let s = INPUT_SIZE as i64;
         let input_name = input.name().to_owned();
-        let nchw = match shape(input.dtype()).as_deref() {
-            Some([_, 3, h, w]) if *h == s && *w == s => true,
-            Some([_, h, w, 3]) if *h == s && *w == s => false,
+        let square = |h: i64, w: i64| h == w && (MIN_INPUT..=MAX_INPUT).contains(&h);
+        let (nchw, side) = match shape(input.dtype()).as_deref() {
+            Some(&[_, 3, h, w]) if square(h, w) => (true, h as usize),
+            Some(&[_, h, w, 3]) if square(h, w) => (false, h as usize),
             other => return Err(not_ssd(format!("input `{}` is {other:?}", input.name()))),
         };
-        let anchors = anchors(&AnchorOptions::default());
+        let anchors = anchors(&AnchorOptions {
+            input_size: side,
+            ..AnchorOptions::default()
+        });
+        // The anchor axis may be left dynamic (−1) by a re-sized model.
+        let fits = |a: i64| a == anchors.len() as i64 || a == -1;
         let (mut boxes_out, mut scores_out, mut num_classes) = (None, None, 0);
         for o in session.outputs() {
             match shape(o.dtype()).as_deref() {
-                Some([_, a, 4]) if *a == anchors.len() as i64 => {
-                    boxes_out = Some(o.name().to_owned())
-                }
-                Some([_, a, c]) if *a == anchors.len() as i64 && *c > 4 => {
+                Some(&[_, a, 4]) if fits(a) => boxes_out = Some(o.name().to_owned()),
+                Some(&[_, a, c]) if fits(a) && c > 4 => {
                     scores_out = Some(o.name().to_owned());
-                    num_classes = *c as usize;
+                    num_classes = c as usize;
                 }
                 other => return Err(not_ssd(format!("output `{}` is {other:?}", o.name()))),
             }
@@ -99,10 +133,18 @@ impl Detector {
             num_classes,
             anchors,
             params,
-            buf: vec![0.0; 3 * INPUT_SIZE * INPUT_SIZE],
+            side,
+            resize: None,
+            buf: vec![0.0; 3 * side * side],
+            times: DetectTimes::default(),
             id,
             path: path.to_owned(),
         })
+    }
+
+    /// Where the last [`Detector::detect`] spent its time.
+    pub fn times(&self) -> DetectTimes {
+        self.times
     }
 
     /// Detects in an RGB8 frame (`stride` bytes per row); boxes in frame
@@ -121,8 +163,15 @@ impl Detector {
                 data.len()
             )));
         }
-        preprocess(data, w, h, stride, self.nchw, &mut self.buf);
-        let n = INPUT_SIZE;
+        let t0 = Instant::now();
+        let n = self.side;
+        let resize = match self.resize.take() {
+            Some(r) if r.fits(w, h, n) => r,
+            _ => Resize::new(w, h, n),
+        };
+        resize.run(data, stride, self.nchw, &mut self.buf);
+        self.resize = Some(resize);
+        let t1 = Instant::now();
         let dims = if self.nchw {
             [1, 3, n, n]
         } else {
@@ -140,7 +189,22 @@ impl Detector {
         let (_, logits) = outputs[self.scores_out.as_str()]
             .try_extract_tensor::<f32>()
             .map_err(|e| ModelError::Run(e.to_string()))?;
+        let a = self.anchors.len();
+        if boxes.len() != 4 * a || logits.len() != a * self.num_classes {
+            return Err(ModelError::Run(format!(
+                "the detector gave {} box values and {} scores for {a} anchors",
+                boxes.len(),
+                logits.len()
+            )));
+        }
+        let t2 = Instant::now();
         let raw = decode(boxes, logits, self.num_classes, &self.anchors, &self.params);
+        let ns = |a: Instant, b: Instant| (b - a).as_nanos() as u64;
+        self.times = DetectTimes {
+            preprocess_ns: ns(t0, t1),
+            run_ns: ns(t1, t2),
+            decode_ns: ns(t2, Instant::now()),
+        };
         let (fw, fh) = (width as f32, height as f32);
         Ok(raw
             .into_iter()

@@ -168,13 +168,64 @@ pub struct HeadingModel {
     pub path: PathBuf,
 }
 
+/// How an ONNX Runtime session runs (`[detect]` and `[model]` threads).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SessionOptions {
+    /// Intra-op threads (1: the calling thread only).
+    pub threads: usize,
+    /// Whether idle intra-op threads spin for work (ONNX Runtime's default)
+    /// instead of sleeping; only matters with more than one thread.
+    pub spinning: bool,
+    /// Graph optimisation level.
+    pub optimization: Optimization,
+}
+
+impl SessionOptions {
+    /// `threads` intra-op threads, ONNX Runtime's defaults otherwise.
+    pub fn threads(threads: usize) -> SessionOptions {
+        SessionOptions {
+            threads,
+            spinning: true,
+            optimization: Optimization::All,
+        }
+    }
+}
+
+/// ONNX Runtime's graph optimisation levels.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Optimization {
+    /// None.
+    Disable,
+    /// Basic: constant folding, redundant nodes, simple fusions.
+    Basic,
+    /// Extended: complex fusions.
+    Extended,
+    /// Layout: NCHWc and other layout transformations on top.
+    Layout,
+    /// All (ONNX Runtime's default).
+    All,
+}
+
+impl From<Optimization> for ort::session::builder::GraphOptimizationLevel {
+    fn from(o: Optimization) -> Self {
+        use ort::session::builder::GraphOptimizationLevel as L;
+        match o {
+            Optimization::Disable => L::Disable,
+            Optimization::Basic => L::Level1,
+            Optimization::Extended => L::Level2,
+            Optimization::Layout => L::Level3,
+            Optimization::All => L::All,
+        }
+    }
+}
+
 /// Reads the model at `path` and opens an ONNX Runtime session on it with
-/// `threads` intra-op threads (and one inter-op thread); returns the session
-/// and the model's id (FNV-1a of its bytes).
+/// `opts` (and one inter-op thread); returns the session and the model's id
+/// (FNV-1a of its bytes).
 pub(crate) fn open_session(
     library: &Path,
     path: &Path,
-    threads: usize,
+    opts: &SessionOptions,
 ) -> Result<(Session, u64), ModelError> {
     let env = environment(library)?;
     let bytes = std::fs::read(path).map_err(|e| ModelError::Read {
@@ -187,7 +238,11 @@ pub(crate) fn open_session(
     };
     let session = Session::builder(env)
         .map_err(|e| load_err(e.to_string()))?
-        .with_intra_threads(threads)
+        .with_optimization_level(opts.optimization.into())
+        .map_err(|e| load_err(e.to_string()))?
+        .with_intra_threads(opts.threads)
+        .map_err(|e| load_err(e.to_string()))?
+        .with_intra_op_spinning(opts.spinning)
         .map_err(|e| load_err(e.to_string()))?
         .with_inter_threads(1)
         .map_err(|e| load_err(e.to_string()))?
@@ -207,7 +262,16 @@ impl HeadingModel {
     /// Loads `path` with ONNX Runtime (loaded from `library`) and checks the
     /// contract.
     pub fn load(library: &Path, path: &Path, threads: usize) -> Result<HeadingModel, ModelError> {
-        let (session, id) = open_session(library, path, threads)?;
+        Self::load_with(library, path, &SessionOptions::threads(threads))
+    }
+
+    /// [`HeadingModel::load`] with every session option.
+    pub fn load_with(
+        library: &Path,
+        path: &Path,
+        opts: &SessionOptions,
+    ) -> Result<HeadingModel, ModelError> {
+        let (session, id) = open_session(library, path, opts)?;
         Self::check_contract(&session).map_err(|mismatch| ModelError::Contract {
             path: path.to_owned(),
             mismatch,

@@ -13,6 +13,8 @@ use std::path::{Path, PathBuf};
 pub const ORT_LIBRARY: &str = "libonnxruntime.so.1.31.1";
 /// File name of the person / vehicle detector fetched by setup.
 pub const DETECTOR_MODEL: &str = "ssd-mobilenetv2-oidv4.onnx";
+/// File name of the detector's static int8 quantization made by setup.
+pub const DETECTOR_MODEL_INT8: &str = "ssd-mobilenetv2-oidv4.int8.onnx";
 /// File name of the bundled default model.
 pub const DEFAULT_MODEL: &str = "heading-mobilenet-a025.onnx";
 
@@ -121,6 +123,12 @@ pub fn model(flag: Option<&Path>, config: &str) -> Result<PathBuf, NotFound> {
 /// Finds the detector model (`detect.model`, `HDE_DETECTOR`, beside the
 /// executable, or `.deps/models/` where setup puts it).
 pub fn detector(flag: Option<&Path>, config: &str) -> Result<PathBuf, NotFound> {
+    detector_file(flag, config, DETECTOR_MODEL)
+}
+
+/// [`detector`] for the conversion named `file` (e.g.
+/// [`DETECTOR_MODEL_INT8`]) where nothing names a path.
+pub fn detector_file(flag: Option<&Path>, config: &str, file: &str) -> Result<PathBuf, NotFound> {
     search(
         "detector model",
         "--detector",
@@ -128,10 +136,10 @@ pub fn detector(flag: Option<&Path>, config: &str) -> Result<PathBuf, NotFound> 
         "HDE_DETECTOR",
         config,
         &[
-            &format!("models/{DETECTOR_MODEL}"),
-            &format!("../share/hde/models/{DETECTOR_MODEL}"),
+            &format!("models/{file}"),
+            &format!("../share/hde/models/{file}"),
         ],
-        &format!(".deps/models/{DETECTOR_MODEL}"),
+        &format!(".deps/models/{file}"),
     )
 }
 

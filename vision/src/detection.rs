@@ -244,32 +244,97 @@ pub fn preprocess(
     nchw: bool,
     out: &mut [f32],
 ) {
-    let n = INPUT_SIZE;
-    let taps = |len: usize| -> Vec<(usize, usize, f32)> {
-        (0..n)
-            .map(|i| {
-                let s = ((i as f32 + 0.5) * len as f32 / n as f32 - 0.5).max(0.0);
-                let i0 = (s.floor() as usize).min(len - 1);
-                let i1 = (i0 + 1).min(len - 1);
-                (i0, i1, s - i0 as f32)
-            })
-            .collect()
-    };
-    let (xs, ys) = (taps(width), taps(height));
-    for (oy, &(y0, y1, fy)) in ys.iter().enumerate() {
-        let (r0, r1) = (&data[y0 * stride..], &data[y1 * stride..]);
-        for (ox, &(x0, x1, fx)) in xs.iter().enumerate() {
-            for c in 0..3 {
-                let p = |r: &[u8], x: usize| f32::from(r[3 * x + c]);
-                let top = p(r0, x0) + fx * (p(r0, x1) - p(r0, x0));
-                let bot = p(r1, x0) + fx * (p(r1, x1) - p(r1, x0));
-                let v = (top + fy * (bot - top)) / 127.5 - 1.0;
-                let at = if nchw {
-                    c * n * n + oy * n + ox
-                } else {
-                    (oy * n + ox) * 3 + c
-                };
-                out[at] = v;
+    Resize::new(width, height, INPUT_SIZE).run(data, stride, nchw, out);
+}
+
+/// The taps of [`preprocess`] from one frame size to an `n × n` input,
+/// computed once and kept while the frame size stays.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Resize {
+    width: usize,
+    height: usize,
+    n: usize,
+    /// Per output column: the byte offsets of the two source pixels in a
+    /// row, and the weight of the second.
+    xs: Vec<(usize, usize, f32)>,
+    /// Per output row: the two source rows and the weight of the second.
+    ys: Vec<(usize, usize, f32)>,
+}
+
+impl Resize {
+    /// Taps for a `width × height` frame (both ≥ 1) to `n × n`.
+    pub fn new(width: usize, height: usize, n: usize) -> Resize {
+        let taps = |len: usize| -> Vec<(usize, usize, f32)> {
+            (0..n)
+                .map(|i| {
+                    let s = ((i as f32 + 0.5) * len as f32 / n as f32 - 0.5).max(0.0);
+                    let i0 = (s.floor() as usize).min(len - 1);
+                    let i1 = (i0 + 1).min(len - 1);
+                    (i0, i1, s - i0 as f32)
+                })
+                .collect()
+        };
+        let xs = taps(width)
+            .into_iter()
+            .map(|(x0, x1, f)| (3 * x0, 3 * x1, f))
+            .collect();
+        Resize {
+            width,
+            height,
+            n,
+            xs,
+            ys: taps(height),
+        }
+    }
+
+    /// Whether these taps are for `width × height` to `n × n`.
+    pub fn fits(&self, width: usize, height: usize, n: usize) -> bool {
+        (self.width, self.height, self.n) == (width, height, n)
+    }
+
+    /// Resizes `data` (`stride` bytes per row, at least
+    /// `stride × (height − 1) + 3 × width` bytes) into `out` (`3 n²`
+    /// values), NCHW or NHWC.
+    pub fn run(&self, data: &[u8], stride: usize, nchw: bool, out: &mut [f32]) {
+        let (n, row) = (self.n, 3 * self.width);
+        let (planar, packed) = if nchw {
+            (Some(out.split_at_mut(n * n)), None)
+        } else {
+            (None, Some(out))
+        };
+        let mut planes = planar.map(|(p0, rest)| {
+            let (p1, p2) = rest.split_at_mut(n * n);
+            (p0, p1, p2)
+        });
+        let mut packed = packed;
+        for (oy, &(y0, y1, fy)) in self.ys.iter().enumerate() {
+            let r0 = &data[y0 * stride..y0 * stride + row];
+            let r1 = &data[y1 * stride..y1 * stride + row];
+            let px = |a: usize, b: usize, fx: f32| {
+                let (t0, t1) = (f32::from(r0[a]), f32::from(r0[b]));
+                let (b0, b1) = (f32::from(r1[a]), f32::from(r1[b]));
+                let top = t0 + fx * (t1 - t0);
+                let bot = b0 + fx * (b1 - b0);
+                (top + fy * (bot - top)) * (1.0 / 127.5) - 1.0
+            };
+            if let Some((p0, p1, p2)) = planes.as_mut() {
+                let at = oy * n..(oy + 1) * n;
+                let outs = p0[at.clone()]
+                    .iter_mut()
+                    .zip(&mut p1[at.clone()])
+                    .zip(&mut p2[at]);
+                for (&(a, b, fx), ((o0, o1), o2)) in self.xs.iter().zip(outs) {
+                    *o0 = px(a, b, fx);
+                    *o1 = px(a + 1, b + 1, fx);
+                    *o2 = px(a + 2, b + 2, fx);
+                }
+            } else if let Some(out) = packed.as_mut() {
+                let line = &mut out[3 * oy * n..3 * (oy + 1) * n];
+                for (&(a, b, fx), o) in self.xs.iter().zip(line.chunks_exact_mut(3)) {
+                    o[0] = px(a, b, fx);
+                    o[1] = px(a + 1, b + 1, fx);
+                    o[2] = px(a + 2, b + 2, fx);
+                }
             }
         }
     }
@@ -435,5 +500,54 @@ mod tests {
         assert_eq!(planar[10], out[30]);
         assert_eq!(planar[n + 10], out[31]);
         assert_eq!(planar[2 * n + 10], out[32]);
+    }
+
+    /// The resize as first written: per output value, taps computed per
+    /// call, a division.
+    fn reference(data: &[u8], w: usize, h: usize, stride: usize, n: usize) -> Vec<f32> {
+        let taps = |len: usize| -> Vec<(usize, usize, f32)> {
+            (0..n)
+                .map(|i| {
+                    let s = ((i as f32 + 0.5) * len as f32 / n as f32 - 0.5).max(0.0);
+                    let i0 = (s.floor() as usize).min(len - 1);
+                    (i0, (i0 + 1).min(len - 1), s - i0 as f32)
+                })
+                .collect()
+        };
+        let (xs, ys) = (taps(w), taps(h));
+        let mut out = vec![0.0; 3 * n * n];
+        for (oy, &(y0, y1, fy)) in ys.iter().enumerate() {
+            for (ox, &(x0, x1, fx)) in xs.iter().enumerate() {
+                for c in 0..3 {
+                    let p = |y: usize, x: usize| f32::from(data[y * stride + 3 * x + c]);
+                    let top = p(y0, x0) + fx * (p(y0, x1) - p(y0, x0));
+                    let bot = p(y1, x0) + fx * (p(y1, x1) - p(y1, x0));
+                    out[c * n * n + oy * n + ox] = (top + fy * (bot - top)) / 127.5 - 1.0;
+                }
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn the_cached_resize_gives_the_reference_values_for_any_size_and_stride() {
+        for (w, h, pad, n) in [(768, 576, 0, 300), (37, 91, 5, 300), (640, 480, 3, 256)] {
+            let stride = 3 * w + pad;
+            let data: Vec<u8> = (0..stride * h).map(|i| (i * 7919 % 251) as u8).collect();
+            let want = reference(&data, w, h, stride, n);
+            let r = Resize::new(w, h, n);
+            assert!(r.fits(w, h, n) && !r.fits(w + 1, h, n));
+            let mut planar = vec![0.0; 3 * n * n];
+            r.run(&data, stride, true, &mut planar);
+            let worst = want
+                .iter()
+                .zip(&planar)
+                .map(|(a, b)| (a - b).abs())
+                .fold(0.0f32, f32::max);
+            assert!(worst < 1e-6, "{w}x{h}+{pad} -> {n}: {worst}");
+            let mut packed = vec![0.0; 3 * n * n];
+            r.run(&data, stride, false, &mut packed);
+            assert_eq!(packed[3 * (7 * n + 11) + 2], planar[2 * n * n + 7 * n + 11]);
+        }
     }
 }

@@ -228,6 +228,22 @@ impl Tracker {
         self.detections()
     }
 
+    /// The boxes of the next frame before its detections are known: every
+    /// track coasted one frame on its prediction (as `update(&[])` would),
+    /// the actor kept while its track lasts, but no new actor chosen (a
+    /// track that replaces it is seen only once its detection is in).
+    /// The tracker itself does not move: `update` with the frame's
+    /// detections still follows.
+    pub fn predict(&self) -> Detections {
+        let mut next = self.clone();
+        let actor = self.actor;
+        next.cfg.selection = Selection::TrackId(0);
+        next.actor = None;
+        next.update(&[]);
+        next.actor = actor.filter(|id| next.tracks.iter().any(|t| t.id == *id));
+        next.detections()
+    }
+
     fn choose(&mut self) {
         // A chosen actor stays chosen while it is tracked.
         if let Some(id) = self.actor {
@@ -447,5 +463,34 @@ mod tests {
         let d = t.update(&[bad, person(50.0, 50.0)]);
         assert_eq!(d.count, 1);
         assert!(d.valid().iter().all(|b| b.rect.is_well_formed()));
+    }
+
+    #[test]
+    fn a_prediction_coasts_the_tracks_keeps_the_actor_and_moves_nothing() {
+        let mut t = Tracker::new(TrackerConfig {
+            selection: Selection::Largest,
+            max_misses: 2,
+            ..Default::default()
+        });
+        t.update(&[person(100.0, 100.0)]);
+        let d = t.update(&[person(104.0, 100.0)]);
+        let actor = d.actor_track_id;
+        let before = t.clone();
+        let p = t.predict();
+        // One frame on at the track's velocity, the same actor, nothing moved.
+        assert_eq!(p.actor_track_id, actor);
+        assert!(p.valid()[0].rect.x0 > d.valid()[0].rect.x0);
+        assert_eq!(t.tracks(), before.tracks());
+        assert_eq!(t.update(&[]).valid()[0].rect, p.valid()[0].rect);
+        // The actor's track ends in the prediction (its third miss) while
+        // another is tracked: the prediction chooses no one; the update
+        // with the frame's detections does.
+        t.update(&[person(400.0, 100.0)]);
+        assert_eq!(t.tracks().len(), 2);
+        let p = t.predict();
+        assert_eq!((p.actor_track_id, p.actor_index, p.count), (0, -1, 1));
+        let d = t.update(&[person(401.0, 100.0)]);
+        assert_ne!(d.actor_track_id, 0);
+        assert_ne!(d.actor_track_id, actor);
     }
 }
