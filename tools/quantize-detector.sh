@@ -12,7 +12,7 @@
 # decoded by GStreamer as the daemon decodes a file (decodebin, videoconvert
 # to RGB), resized and normalised as hde's detector input (bilinear on pixel
 # centres to 300x300, (v - 127.5) / 127.5, NCHW).
-# Quantization (decision 0010, each choice measured): QDQ, activations
+# Quantization (decision 0011, each choice measured): QDQ, activations
 # uint8, weights int8 per channel with reduce_range (7-bit weights: AVX2
 # without VNNI saturates u8s8 products otherwise, which lost a tenth of the
 # persons), MinMax ranges, every convolution quantized; opset 11 is

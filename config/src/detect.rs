@@ -21,6 +21,27 @@ pub enum DetectMode {
     Off,
 }
 
+/// `detect.precision`: which conversion of the detector runs when
+/// `detect.model` is empty.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum DetectPrecision {
+    /// The float model as converted from MediaPipe's (`make setup`).
+    Fp32,
+    /// Its static int8 quantization, calibrated by `make setup` on frames
+    /// of the test video (`tools/quantize-detector.sh`).
+    Int8,
+}
+
+impl std::fmt::Display for DetectPrecision {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            DetectPrecision::Fp32 => "fp32",
+            DetectPrecision::Int8 => "int8",
+        })
+    }
+}
+
 /// One of `detect.classes`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -104,10 +125,25 @@ impl<'de> Deserialize<'de> for Select {
 pub struct Detect {
     /// Whether `hde stage detect` runs.
     pub mode: DetectMode,
-    /// The detector ONNX model; empty = search (see `paths`).
+    /// The detector ONNX model; empty = search (see `paths`) for the file
+    /// of `precision`.
     pub model: String,
+    /// Which conversion of the detector is searched for when `model` is
+    /// empty.
+    pub precision: DetectPrecision,
     /// ONNX Runtime intra-op threads of the detector.
     pub threads: usize,
+    /// Whether the detector's idle intra-op threads spin (ONNX Runtime's
+    /// default) rather than sleep; only with `threads` > 1.
+    pub spinning: bool,
+    /// The detector runs on every `every`-th frame; the tracker's motion
+    /// prediction gives the boxes of the frames between (1 = every frame).
+    pub every: u32,
+    /// A frame's boxes are the tracker's prediction, published as the
+    /// frame arrives; its detection then corrects the tracks for the next
+    /// frame (the detector leaves the capture → pose path). `false`: the
+    /// boxes wait for the frame's own detection.
+    pub predict_first: bool,
     /// Classes kept, each at most once.
     pub classes: Vec<DetectClass>,
     /// Smallest detection score kept (0–1).
@@ -127,7 +163,11 @@ impl Default for Detect {
         Detect {
             mode: DetectMode::Auto,
             model: String::new(),
+            precision: DetectPrecision::Fp32,
             threads: 1,
+            spinning: false,
+            every: 1,
+            predict_first: true,
             classes: vec![DetectClass::Person, DetectClass::Car],
             min_score: 0.5,
             nms_iou: 0.45,
@@ -146,6 +186,12 @@ impl Detect {
             "detect.threads",
             self.threads,
             "1 ..= 64 threads",
+        )?;
+        check(
+            (1..=30).contains(&self.every),
+            "detect.every",
+            self.every,
+            "1 ..= 30 frames (1 = detect on every frame)",
         )?;
         let c = &self.classes;
         let repeated = c.iter().enumerate().any(|(i, x)| c[..i].contains(x));

@@ -32,7 +32,7 @@ mod run;
 pub mod source;
 
 pub use camera::{Camera, CameraPose};
-pub use detect::{Detect, DetectClass, DetectMode, Select};
+pub use detect::{Detect, DetectClass, DetectMode, DetectPrecision, Select};
 pub use error::{ConfigError, Invalid};
 pub use mavlink::{MavPosition, MavTime, Mavlink, MAVLINK_SCHEMES};
 pub use run::{Crop, Instance, Model, Raycast, Supervisor};
@@ -150,11 +150,16 @@ impl Config {
     }
 
     /// The tracker's parameters (`[detect]`); the centre of `Centre` is the
-    /// frame's, filled in by the detect stage.
+    /// frame's, filled in by the detect stage. A track coasts
+    /// `track_max_misses` detections it misses: with `every` = N that is N
+    /// times as many frames.
     pub fn tracker(&self) -> hde_vision::tracker::TrackerConfig {
         hde_vision::tracker::TrackerConfig {
             iou_min: self.detect.track_iou,
-            max_misses: self.detect.track_max_misses,
+            max_misses: self
+                .detect
+                .track_max_misses
+                .saturating_mul(self.detect.every.max(1)),
             selection: self.detect.select.0,
             ..Default::default()
         }
@@ -361,6 +366,12 @@ mod tests {
         assert!(message("[detect]\nmode = \"maybe\"\n").contains("`detect.mode`"));
         assert!(message("[source]\nstall_timeout_ms = 0\n").contains("`source.stall_timeout_ms`"));
         assert!(message("[detect]\nselect = \"track:0\"\n").contains("ID >= 1"));
+        assert!(message("[detect]\nevery = 0\n").contains("`detect.every` = 0"));
+        assert!(message("[detect]\nprecision = \"int4\"\n").contains("`detect.precision`"));
+        let c = Config::parse("[detect]\nprecision = \"int8\"\nevery = 3\n", "t").unwrap();
+        assert_eq!(c.detect.precision, DetectPrecision::Int8);
+        // A track coasts the same number of missed detections at any rate.
+        assert_eq!(c.tracker().max_misses, 3 * c.detect.track_max_misses);
         // `loop` is the key's name in the file.
         let c = Config::parse("[source]\nloop = true\n", "t.toml").unwrap();
         assert!(c.source.looping);

@@ -367,8 +367,7 @@ fn run(args: RunArgs) -> Result<()> {
     ];
     let mut detect_args = Vec::new();
     if cfg.detect_enabled() {
-        let detector =
-            hde_model::paths::detector(args.common.detector.as_deref(), &cfg.detect.model)?;
+        let detector = stages::detect::detector_path(&cfg.detect, args.common.detector.as_deref())?;
         detect_args = vec![
             "--detector".to_owned(),
             detector.display().to_string(),
