@@ -128,8 +128,10 @@ SOAK_MINUTES ?= 60
 soak: build
 	target/release/hde-soak --minutes $(SOAK_MINUTES)
 
-## bench: criterion kernels, then transport, inference and end-to-end runs;
-## regenerates benches/REPORT.md and its plots (about 13 minutes, 2 cores)
+## bench: criterion kernels, then transport, inference and end-to-end runs,
+## then the real camera (vtest.avi frames 0-349 replayed through detect, the
+## fp32 path of before as its baseline in the same run); regenerates
+## benches/REPORT.md and its plots (about 18 minutes, 2 cores)
 BENCH_OUT   := benches/results
 BENCH_MODELS := $(BENCH_OUT)/models/heading-a025-plain.onnx $(BENCH_OUT)/models/heading-a050-untrained.onnx $(BENCH_OUT)/models/heading-a100-untrained.onnx
 CRITERION   := CRITERION_HOME=$(CURDIR)/$(BENCH_OUT)/criterion
@@ -150,7 +152,7 @@ bench: build $(BENCH_MODELS)
 
 bench-quick: build $(BENCH_MODELS)
 	$(CRITERION) $(CARGO) bench -p hde-benches --bench kernels -- --noplot --warm-up-time 0.5 --measurement-time 1
-	$(CRITERION) target/release/hde-bench --out $(BENCH_OUT)/quick --seconds 10 --search 120 --search-seconds 4 --hops 300 --paced-hops 20 $(addprefix --extra-model ,$(BENCH_MODELS))
+	$(CRITERION) target/release/hde-bench --out $(BENCH_OUT)/quick --seconds 10 --search 120 --search-seconds 4 --hops 300 --paced-hops 20 --video-frames 120 --video-rounds 1 $(addprefix --extra-model ,$(BENCH_MODELS))
 
 ## install: hde as a systemd service (binary, ONNX Runtime and its licence,
 ## model, /etc/hde/hde.toml, unit, sysusers and tmpfiles entries); honours

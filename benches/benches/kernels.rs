@@ -1,7 +1,8 @@
 //! Per-frame kernels of the hot path: the crop kernel on 720p and 1080p
 //! frames for three box sizes against the `image`-crate baseline
-//! (`hde_benches::baseline`), and one foot-point ray-cast with the heading
-//! conversion. `cargo bench -p hde-benches --bench kernels`.
+//! (`hde_benches::baseline`), the detector's input (a 768×576 frame, the
+//! test video's, resized and normalised to 300×300), and one foot-point
+//! ray-cast with the heading conversion. `cargo bench -p hde-benches --bench kernels`.
 
 // A benchmark panics on what it set up itself; criterion's macros define
 // undocumented entry points.
@@ -14,6 +15,7 @@ use hde_benches::baseline::image_crate_crop;
 use hde_scene::look_at;
 use hde_shm_types::{PixelBox, CROP_TENSOR_LEN};
 use hde_vision::crop::{crop_into, BoxLimits, FrameView};
+use hde_vision::detection::{Resize, INPUT_SIZE};
 use hde_vision::geometry::{theta_world, CameraModel};
 use nalgebra::{Point3, Vector3};
 
@@ -56,6 +58,19 @@ fn crop(c: &mut Criterion) {
     g.finish();
 }
 
+fn detector_input(c: &mut Criterion) {
+    let mut g = c.benchmark_group("detector_input");
+    let (w, h) = (768usize, 576usize);
+    let frame: Vec<u8> = (0..w * h * 3).map(|i| (i * 31 % 251) as u8).collect();
+    let n = INPUT_SIZE;
+    let mut out = vec![0f32; 3 * n * n];
+    let resize = Resize::new(w, h, n);
+    g.bench_function("576p/nchw", |b| {
+        b.iter(|| resize.run(&frame, 3 * w, true, &mut out))
+    });
+    g.finish();
+}
+
 fn raycast(c: &mut Criterion) {
     let eye = Point3::new(-20.0, 5.0, 15.0);
     let cam = CameraModel {
@@ -73,5 +88,5 @@ fn raycast(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, crop, raycast);
+criterion_group!(benches, crop, detector_input, raycast);
 criterion_main!(benches);

@@ -141,16 +141,37 @@ fn instance_config(o: &E2eOptions) -> Config {
 /// Runs `hde run` for `o.seconds` and measures it.
 pub fn pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
     let frames = (o.fps * o.seconds).round() as u64;
-    let mut args: Vec<std::ffi::OsString> = vec!["--frames".into(), frames.to_string().into()];
+    let mut args: Vec<std::ffi::OsString> = Vec::new();
     if let Some(m) = &o.model {
         args.extend(["--model".into(), m.into()]);
     }
     if let Some(l) = &o.ort {
         args.extend(["--ort-lib".into(), l.into()]);
     }
-    let mut run = Pipeline::start(&o.hde, instance_config(o), &args, "error")?;
+    let cfg = instance_config(o);
+    pipeline_with(&o.hde, cfg, frames, o.fps, o.warmup_s, &args, &SEGMENTS)
+}
+
+/// Runs `hde run --frames frames` with `cfg` (and `args`) at `fps`,
+/// subscribed to its poses, and measures capture → pose split into
+/// `segments` (from one stage's `done_ns` to the next's, `None`: the pose's
+/// arrival here); the first `warmup_s` of the capture timeline are left
+/// out.
+pub fn pipeline_with(
+    hde: &Path,
+    cfg: Config,
+    frames: u64,
+    fps: f64,
+    warmup_s: f64,
+    args: &[std::ffi::OsString],
+    segments: &[(&str, Stage, Option<Stage>)],
+) -> Result<PipelineResult, E2eError> {
+    let mut all: Vec<std::ffi::OsString> = vec!["--frames".into(), frames.to_string().into()];
+    all.extend(args.iter().cloned());
+    let seconds = frames as f64 / fps;
+    let mut run = Pipeline::start(hde, cfg, &all, "error")?;
     let mut lat = Vec::new();
-    let mut seg: Vec<Vec<f64>> = vec![Vec::new(); SEGMENTS.len()];
+    let mut seg: Vec<Vec<f64>> = vec![Vec::new(); segments.len()];
     let mut received = 0u64;
     // Each stage's newest median work time, µs.
     let mut work: BTreeMap<u32, f64> = BTreeMap::new();
@@ -160,7 +181,7 @@ pub fn pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
     let mut cpu_start: Option<(Instant, Vec<CpuSample>)> = None;
     let mut cpu_end: Option<(Instant, Vec<CpuSample>, Vec<NamedResident>)> = None;
     let mut shm = (0, 0);
-    let limit_s = o.seconds * 3.0 + 60.0;
+    let limit_s = seconds * 3.0 + 60.0;
     let deadline = Instant::now() + Duration::from_secs_f64(limit_s);
     let mut exited = false;
     loop {
@@ -186,11 +207,11 @@ pub fn pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
             let m = p.meta;
             let first = *first_capture.get_or_insert(m.capture_ns);
             last_capture = last_capture.max(m.capture_ns);
-            if (m.capture_ns.saturating_sub(first) as f64) < o.warmup_s * 1e9 {
+            if (m.capture_ns.saturating_sub(first) as f64) < warmup_s * 1e9 {
                 continue;
             }
             lat.push(now.saturating_sub(m.capture_ns) as f64 / 1e3);
-            for (k, (_, from, to)) in SEGMENTS.iter().enumerate() {
+            for (k, (_, from, to)) in segments.iter().enumerate() {
                 let a = m.done_ns[from.index()];
                 let b = to.map_or(now, |t| m.done_ns[t.index()]);
                 seg[k].push(b.saturating_sub(a) as f64 / 1e3);
@@ -202,10 +223,10 @@ pub fn pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
         }
         let elapsed = first_capture.map(|f| monotonic_ns().saturating_sub(f) as f64 / 1e9);
         if let Some(e) = elapsed {
-            if cpu_start.is_none() && e >= o.warmup_s {
+            if cpu_start.is_none() && e >= warmup_s {
                 cpu_start = Some((Instant::now(), cpu_sample(&run)));
             }
-            if cpu_end.is_none() && e >= o.seconds - 1.0 && cpu_start.is_some() {
+            if cpu_end.is_none() && e >= seconds - 1.0 && cpu_start.is_some() {
                 let rss = run
                     .processes()
                     .iter()
@@ -220,11 +241,11 @@ pub fn pipeline(o: &E2eOptions) -> Result<PipelineResult, E2eError> {
     let num = |k: &str| summary.get(k).and_then(|v| v.as_u64()).unwrap_or(0);
 
     let processes = process_resources(cpu_start, cpu_end);
-    let segments = segments(&seg, &work);
-    let expected = (frames.saturating_sub(1)) as f64 / o.fps;
+    let segments = segment_results(segments, &seg, &work);
+    let expected = (frames.saturating_sub(1)) as f64 / fps;
     let actual = first_capture.map_or(0.0, |f| last_capture.saturating_sub(f) as f64 / 1e9);
     Ok(PipelineResult {
-        fps: o.fps,
+        fps,
         frames: num("frames"),
         poses_received: received,
         missing: num("frames").saturating_sub(received),
@@ -271,8 +292,12 @@ fn process_resources(
 }
 
 /// The per-segment latency distributions with each stage's work time.
-fn segments(seg: &[Vec<f64>], work: &BTreeMap<u32, f64>) -> Vec<Segment> {
-    SEGMENTS
+fn segment_results(
+    segments: &[(&str, Stage, Option<Stage>)],
+    seg: &[Vec<f64>],
+    work: &BTreeMap<u32, f64>,
+) -> Vec<Segment> {
+    segments
         .iter()
         .zip(seg)
         .map(|((name, _, to), v)| {

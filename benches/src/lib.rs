@@ -7,6 +7,9 @@
 //! * [`e2e`]: capture → pose through the real multi-process pipeline vs the
 //!   same stages as function calls in one process, with a per-stage
 //!   breakdown and each process's CPU and memory;
+//! * [`realcam`]: the real-camera path, decoded test-video frames through
+//!   detect → crop → infer → raycast, in one process (each step, detection
+//!   quality against a reference) and through `hde run`;
 //! * [`baseline`]: the `image`-crate crop the criterion kernel bench
 //!   (`benches/kernels.rs`) compares the hand-written kernel with;
 //! * [`report`]: `REPORT.md` and its plots from the results;
@@ -21,6 +24,7 @@ pub mod e2e;
 pub mod inference;
 pub mod measure;
 pub mod pipeline;
+pub mod realcam;
 pub mod report;
 pub mod soak;
 pub mod transport;

@@ -156,6 +156,41 @@ pub struct Machine {
     pub load_1m: f64,
     /// Kernel release.
     pub kernel: String,
+    /// The vector extensions that decide ONNX Runtime's kernels, as
+    /// `avx2 fma, no avx512f avx512_vnni avx_vnni` (x86) or the CPU's
+    /// `Features` line (arm64).
+    pub flags: String,
+}
+
+/// Which of the extensions ONNX Runtime's CPU kernels pick between the
+/// `flags` line of `/proc/cpuinfo` has, and which it lacks.
+pub fn vector_flags(cpuinfo: &str) -> String {
+    let line = cpuinfo
+        .lines()
+        .find_map(|l| {
+            l.strip_prefix("flags")
+                .or_else(|| l.strip_prefix("Features"))
+        })
+        .map(|v| v.trim_start_matches([' ', '\t', ':']))
+        .unwrap_or_default();
+    let have: Vec<&str> = line.split_whitespace().collect();
+    if !have.contains(&"sse2") {
+        return line.to_owned();
+    }
+    let wanted = [
+        "avx2",
+        "fma",
+        "avx512f",
+        "avx512_vnni",
+        "avx_vnni",
+        "amx_int8",
+    ];
+    let (yes, no): (Vec<&str>, Vec<&str>) = wanted.into_iter().partition(|f| have.contains(f));
+    match (yes.is_empty(), no.is_empty()) {
+        (_, true) => yes.join(" "),
+        (true, false) => format!("no {}", no.join(" ")),
+        (false, false) => format!("{}, no {}", yes.join(" "), no.join(" ")),
+    }
 }
 
 /// Reads [`Machine`].
@@ -174,6 +209,7 @@ pub fn machine() -> Machine {
         .map(|s| s.trim().to_owned())
         .unwrap_or_default();
     Machine {
+        flags: vector_flags(&cpuinfo),
         cpu,
         cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
         load_1m,
@@ -195,6 +231,17 @@ mod tests {
         );
         assert!((d.mean - 50.5).abs() < 1e-12);
         assert_eq!(Distribution::of(&[]).n, 0);
+    }
+
+    #[test]
+    fn vector_flags_say_what_is_there_and_what_is_not() {
+        let x86 = "model name : AMD EPYC\nflags : fpu sse2 avx fma avx2 bmi2\n";
+        assert_eq!(
+            vector_flags(x86),
+            "avx2 fma, no avx512f avx512_vnni avx_vnni amx_int8"
+        );
+        let arm = "Features : fp asimd asimddp\n";
+        assert_eq!(vector_flags(arm), "fp asimd asimddp");
     }
 
     #[test]

@@ -1,5 +1,5 @@
-//! `hde-bench`: runs the transport, inference and end-to-end benchmarks and
-//! writes `benches/REPORT.md` with its plots. `make bench` runs the
+//! `hde-bench`: runs the transport, inference, end-to-end and real-camera
+//! benchmarks and writes `benches/REPORT.md` with its plots. `make bench` runs the
 //! criterion kernels first and then `hde-bench all`.
 
 use std::path::{Path, PathBuf};
@@ -10,7 +10,8 @@ use clap::Parser;
 use hde_benches::e2e::{self, E2eOptions};
 use hde_benches::report::{self, Results};
 use hde_benches::transport::{self, Transport};
-use hde_benches::{inference, measure};
+use hde_benches::{inference, measure, realcam};
+use hde_config::{Config, DetectPrecision};
 
 /// Latency benchmarks of hde against baselines measured in the same run.
 #[derive(Parser)]
@@ -59,6 +60,25 @@ struct Cli {
     /// Write the report even if a step failed (the failure is reported).
     #[arg(long)]
     keep_going: bool,
+    /// The real camera's video (its decoded frames are replayed).
+    #[arg(long, default_value = ".deps/media/vtest.avi")]
+    video: PathBuf,
+    /// The real camera's configuration (`[camera]`, `[detect]`, `[model]`).
+    #[arg(long, default_value = "deploy/vtest.toml")]
+    video_config: PathBuf,
+    /// The video's first frames played (0-349: 350-794 of vtest.avi are
+    /// reserved for evaluating the heading model).
+    #[arg(long, default_value_t = 350)]
+    video_frames: usize,
+    /// The rate they are played at (vtest.avi's own).
+    #[arg(long, default_value_t = 10.0)]
+    video_fps: f64,
+    /// Rounds of `hde run` over the real-camera configurations.
+    #[arg(long, default_value_t = 2)]
+    video_rounds: usize,
+    /// Only the real-camera step (into `--out`, e.g. benches/results/realcam).
+    #[arg(long)]
+    real_camera_only: bool,
 }
 
 fn main() -> Result<()> {
@@ -74,9 +94,6 @@ fn main() -> Result<()> {
         machine.cores, machine.cpu, machine.load_1m
     );
     let tag = format!("hdebench{}", std::process::id());
-
-    let transport = measure_transport(&cli, &tag)?;
-    let infer = measure_inference(&cli, &ort, &model)?;
     let runs = Runs {
         cli: &cli,
         hde: &hde,
@@ -85,8 +102,22 @@ fn main() -> Result<()> {
         tag: &tag,
     };
     let mut failures = Vec::new();
-    let (pipeline, mono) = runs.end_to_end(&mut failures)?;
-    let search = runs.rate_search();
+    let (mut transport, mut infer, mut pipeline, mut mono, mut search) =
+        (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    if !cli.real_camera_only {
+        transport = measure_transport(&cli, &tag)?;
+        infer = measure_inference(&cli, &ort, &model)?;
+        (pipeline, mono) = runs.end_to_end(&mut failures)?;
+        search = runs.rate_search();
+    }
+    let real_camera = match runs.real_camera() {
+        Ok(r) => Some(r),
+        Err(e) if cli.keep_going => {
+            failures.push(format!("real camera: {e:#}"));
+            None
+        }
+        Err(e) => return Err(e.context("real camera")),
+    };
 
     let results = Results {
         machine,
@@ -97,6 +128,7 @@ fn main() -> Result<()> {
         monolithic: mono,
         rate_search: search,
         kernels: report::criterion_medians(&cli.criterion),
+        real_camera,
     };
     write(&cli.out, &results, &failures)?;
     for h in report::headline(&results) {
@@ -222,6 +254,69 @@ impl Runs<'_> {
         Ok((pipeline, mono))
     }
 
+    /// Step 5, the real camera: the video's decoded frames through detect →
+    /// crop → infer → raycast, today's fp32 path (the baseline) against the
+    /// shipped defaults, through `hde run` and in one process, and the
+    /// other levers in one process.
+    fn real_camera(&self) -> Result<realcam::RealCamera> {
+        let cli = self.cli;
+        let base = Config::load(&cli.video_config)
+            .with_context(|| format!("{}", cli.video_config.display()))?;
+        let with = |f: &dyn Fn(&mut Config)| {
+            let mut c = base.clone();
+            f(&mut c);
+            c
+        };
+        let today = with(&|c| {
+            c.detect.precision = DetectPrecision::Fp32;
+            (c.detect.threads, c.detect.spinning) = (1, true);
+            (c.detect.every, c.detect.predict_first) = (1, false);
+        });
+        let lever = |name: &str, f: &dyn Fn(&mut Config)| (name.to_owned(), with(f));
+        let int8_first = lever("int8, boxes predicted first", &|c| {
+            c.detect.precision = DetectPrecision::Int8;
+            c.detect.predict_first = true;
+        });
+        let configs = [
+            ("fp32, boxes wait (today)".to_owned(), today.clone()),
+            ("default".to_owned(), base.clone()),
+            int8_first,
+        ];
+        let levers = [
+            lever("int8, boxes wait", &|c| {
+                c.detect.precision = DetectPrecision::Int8;
+                c.detect.predict_first = false;
+            }),
+            lever("fp32, every 2nd frame, predicted first", &|c| {
+                c.detect.precision = DetectPrecision::Fp32;
+                (c.detect.every, c.detect.predict_first) = (2, true);
+            }),
+            lever("int8, every 2nd frame, predicted first", &|c| {
+                c.detect.precision = DetectPrecision::Int8;
+                (c.detect.every, c.detect.predict_first) = (2, true);
+            }),
+        ];
+        let replay = std::env::temp_dir().join(format!("{}-replay", self.tag));
+        let o = realcam::RealCameraOptions {
+            hde: self.hde,
+            ort: self.ort,
+            video: &cli.video,
+            frames: cli.video_frames,
+            fps: cli.video_fps,
+            rounds: cli.video_rounds,
+            prefix: &format!("{}v", self.tag),
+            replay: &replay,
+        };
+        let r = realcam::measure(&o, &configs, &levers)?;
+        for c in &r.configs {
+            eprintln!(
+                "real camera {}: p50 {:.0} µs p99 {:.0} µs, detect {:.0} µs CPU/frame",
+                c.name, c.latency_us.p50, c.latency_us.p99, c.detect_cpu_us_per_frame
+            );
+        }
+        Ok(r)
+    }
+
     /// Step 4, the highest sustainable rate: short runs up the `--search` rates
     /// until one is not sustained.
     fn rate_search(&self) -> Vec<(f64, bool)> {
@@ -268,13 +363,15 @@ fn write(out: &Path, r: &Results, failures: &[String]) -> Result<()> {
         serde_json::to_string_pretty(r).context("serialising results")?,
     )
     .context("writing results.json")?;
-    report::plot_latency(r, &out.join("latency.png")).context("latency plot")?;
-    report::plot_breakdown(r, &out.join("breakdown.png")).context("breakdown plot")?;
+    if !r.pipeline.is_empty() {
+        report::plot_latency(r, &out.join("latency.png")).context("latency plot")?;
+        report::plot_breakdown(r, &out.join("breakdown.png")).context("breakdown plot")?;
+    }
     // The hand-written reading of the figures lives beside the report.
     let analysis = std::fs::read_to_string(out.join("analysis.md")).unwrap_or_default();
     let mut md = report::markdown(
         r,
-        "make bench        # criterion kernels, then hde-bench all (about 13 minutes)\n\
+        "make bench        # criterion kernels, then hde-bench all (about 18 minutes)\n\
          make bench-quick  # the same with short runs, to check the harness",
         &analysis,
     );

@@ -8,10 +8,12 @@ use serde::{Deserialize, Serialize};
 use crate::e2e::{MonoResult, PipelineResult};
 use crate::inference::InferResult;
 use crate::measure::Machine;
+use crate::realcam::RealCamera;
 use crate::transport::{HopResult, Transport};
 
 mod markdown;
 mod plots;
+mod realcam;
 
 pub use markdown::markdown;
 pub use plots::{plot_breakdown, plot_latency};
@@ -35,6 +37,8 @@ pub struct Results {
     pub rate_search: Vec<(f64, bool)>,
     /// Criterion kernel medians.
     pub kernels: Vec<Kernel>,
+    /// The real camera (decoded test-video frames through detect).
+    pub real_camera: Option<RealCamera>,
 }
 
 /// One criterion benchmark's median.
@@ -178,6 +182,9 @@ pub fn headline(r: &Results) -> Vec<String> {
             "highest sustained rate (every frame a pose, latency bounded): **{max:.0} fps**"
         ));
     }
+    if let Some(rc) = &r.real_camera {
+        v.extend(realcam::headline(rc));
+    }
     v
 }
 
@@ -267,6 +274,9 @@ pub fn targets(r: &Results) -> Vec<Target> {
             met: cpu < 15.0,
         });
     }
+    if let Some(rc) = &r.real_camera {
+        v.extend(realcam::targets(rc));
+    }
     v
 }
 
@@ -352,6 +362,7 @@ mod tests {
                     median_us: 9000.0,
                 },
             ],
+            real_camera: None,
         }
     }
 
