@@ -95,18 +95,19 @@ fn unusable_sources_fail_with_a_clear_message() {
     let empty = std::env::temp_dir().join(format!("hde-no-images-{}", std::process::id()));
     std::fs::create_dir_all(&empty).unwrap();
     let empty_src = format!("images:{}", empty.display());
-    for (source, says) in [
-        ("ftp:x", "unknown source"),
-        ("file:", "needs an argument"),
-        ("images:/nonexistent-dir", "cannot read /nonexistent-dir"),
-        (empty_src.as_str(), "cannot be opened"),
+    // A bad setting exits 1; a source that is not there 3 (launch::Fatal).
+    for (source, says, code) in [
+        ("ftp:x", "unknown source", 1),
+        ("file:", "needs an argument", 1),
+        ("images:/nonexistent-dir", "cannot read /nonexistent-dir", 3),
+        (empty_src.as_str(), "cannot be opened", 3),
     ] {
         let out = inst
             .hde(&["run", "--frames", "10", "--source", source])
             .output()
             .unwrap();
-        assert!(!out.status.success(), "{source} accepted");
         let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(code), "{source}: {err}");
         assert!(err.contains(says), "{source}: {err}");
     }
     let _ = std::fs::remove_dir_all(&empty);

@@ -84,7 +84,8 @@ fn a_resolution_that_does_not_fit_is_refused_before_any_stage_starts() {
         let need = need_of(&inst);
         let (out, took) = run_in_small_shm(&inst, size, &["--frames", "100"]);
         let log = stderr(&out);
-        assert!(!out.status.success(), "{log}");
+        // The status a restart would not mend (the unit does not restart it).
+        assert_eq!(out.status.code(), Some(4), "{log}");
         assert!(took < Duration::from_secs(10), "took {took:?}: {log}");
         let lines = refusals(&log);
         assert_eq!(lines.len(), 1, "one line: {log}");
@@ -147,7 +148,7 @@ fn frames_that_grow_mid_stream_beyond_the_tmpfs_stop_the_run_in_one_line() {
     let src = growing_source(15, (320, 240), 30, (1920, 1080));
     let (out, took) = run_in_small_shm(&inst, 64, &["--source", &src]);
     let log = stderr(&out);
-    assert!(!out.status.success(), "{log}");
+    assert_eq!(out.status.code(), Some(4), "{log}");
     assert!(took < Duration::from_secs(60), "took {took:?}: {log}");
     // Capture's one line, naming both numbers and the fixes.
     let lines = refusals(&log);
@@ -171,6 +172,7 @@ fn frames_that_grow_mid_stream_beyond_the_tmpfs_stop_the_run_in_one_line() {
     assert_eq!(s["frames"], 15, "{s}\n{log}");
     assert_eq!(s["dropped"], 0, "{s}\n{log}");
     assert_eq!(s["restarts"], 0, "{s}");
+    assert_eq!(s["source_error_kind"], "shm_too_small", "{s}");
     let why = s["source_error"].as_str().unwrap_or_default();
     assert!(
         why.contains("/dev/shm cannot hold the source's frames"),

@@ -41,11 +41,13 @@ fi
 [ -d "$SYSROOT/usr/lib/aarch64-linux-gnu" ] || die "no sysroot at $SYSROOT (tools/fetch-arm64-sysroot.sh)"
 [ -f "$RULE" ] || die "$RULE is missing (Debian: qemu-user-static)"
 work="$(mktemp -d "${TMPDIR:-/tmp}/hde-qemu-smoke.XXXXXX")"
-trap 'rm -rf "$work"' EXIT
+n=$$
+# iceoryx2 keeps a node counter per prefix (`*.global_mgmt`) after the
+# run: the prefix is this script's own, so it goes with the scratch root.
+trap 'rm -rf "$work"; rm -f /dev/shm/hdeqemu${n}_*.global_mgmt' EXIT
 dpkg-deb -x "$DEB" "$work/root"
 bin="$work/root/usr/bin/hde"
 version="$(dpkg-deb --field "$DEB" Version)"
-n=$$
 cat >"$work/smoke.toml" <<EOF
 [instance]
 prefix = "qemu_smoke_$n"

@@ -32,6 +32,36 @@ pub const SOURCE_FAILED_EXIT: u8 = 3;
 /// supervisor ends the run with an error instead of restarting it.
 pub const SHM_TOO_SMALL_EXIT: u8 = 4;
 
+/// Why a run ended that a restart would not mend. `hde stage capture` and
+/// `hde run` both exit with [`Fatal::exit_code`], so a service manager can
+/// tell them from a crash (`deploy/hde.service`: `RestartPreventExitStatus`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Fatal {
+    /// The source failed for good ([`SOURCE_FAILED_EXIT`]).
+    SourceFailed,
+    /// `/dev/shm` cannot hold the frames ([`SHM_TOO_SMALL_EXIT`]).
+    ShmTooSmall,
+}
+
+impl Fatal {
+    /// The process's exit status.
+    pub fn exit_code(self) -> u8 {
+        match self {
+            Fatal::SourceFailed => SOURCE_FAILED_EXIT,
+            Fatal::ShmTooSmall => SHM_TOO_SMALL_EXIT,
+        }
+    }
+
+    /// The log's `error_kind`.
+    pub fn error_kind(self) -> &'static str {
+        match self {
+            Fatal::SourceFailed => "source_failed",
+            Fatal::ShmTooSmall => "shm_too_small",
+        }
+    }
+}
+
 /// How often each stage publishes its stats.
 pub const STATS_PERIOD: Duration = Duration::from_secs(1);
 

@@ -303,6 +303,17 @@ fn init_logging() -> bool {
     false
 }
 
+/// Why a run failed that a restart would not mend, if that is why: `hde
+/// run` then exits with a status of its own (3: the source is gone, 4:
+/// `/dev/shm` is too small), which the systemd unit does not restart on.
+fn fatal_of(e: &anyhow::Error) -> Option<hde_daemon::launch::Fatal> {
+    e.chain().find_map(|c| {
+        c.downcast_ref::<hde_daemon::supervisor::SupervisorError>()
+            .and_then(|s| s.fatal())
+            .or_else(|| c.downcast_ref::<RunEnded>().map(|r| r.kind))
+    })
+}
+
 /// The kind of a fatal error, for the journal's `ERROR_KIND` field.
 fn error_kind(e: &anyhow::Error) -> &'static str {
     for cause in e.chain() {
@@ -349,9 +360,17 @@ fn run(args: RunArgs) -> Result<()> {
     // A recording that is not there fails here, before any stage starts.
     match hde_daemon::source::SourceUri::parse(&cfg.source.uri)? {
         hde_daemon::source::SourceUri::File(p) | hde_daemon::source::SourceUri::Images(p) => {
-            std::fs::metadata(&p).with_context(|| {
-                format!("source {}: cannot read {}", cfg.source.uri, p.display())
-            })?;
+            if let Err(e) = std::fs::metadata(&p) {
+                return Err(RunEnded {
+                    kind: hde_daemon::launch::Fatal::SourceFailed,
+                    why: format!(
+                        "source {}: cannot read {}: {e}",
+                        cfg.source.uri,
+                        p.display()
+                    ),
+                }
+                .into());
+            }
         }
         _ => {}
     }
@@ -409,9 +428,20 @@ fn run(args: RunArgs) -> Result<()> {
         tracing::warn!(error = %e, summary = %line, "cannot print the summary");
     }
     if let Some(e) = summary.source_error {
-        bail!("{e}");
+        return Err(match summary.source_error_kind {
+            Some(kind) => RunEnded { kind, why: e }.into(),
+            None => anyhow::anyhow!("{e}"),
+        });
     }
     Ok(())
+}
+
+/// A run that ended because of something a restart would not mend.
+#[derive(Debug, thiserror::Error)]
+#[error("{why}")]
+struct RunEnded {
+    kind: hde_daemon::launch::Fatal,
+    why: String,
 }
 
 fn stage(args: StageArgs) -> Result<ExitCode> {
@@ -599,7 +629,7 @@ fn main() -> ExitCode {
             } else {
                 eprintln!("hde: error: {e:#}");
             }
-            ExitCode::FAILURE
+            fatal_of(&e).map_or(ExitCode::FAILURE, |f| ExitCode::from(f.exit_code()))
         }
     }
 }

@@ -81,6 +81,10 @@ pub struct Summary {
     /// Why the run ended early, when the source failed for good.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub source_error: Option<String>,
+    /// Which kind of failure `source_error` is (`source_failed`,
+    /// `shm_too_small`); `hde run` exits with its status (3, 4).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub source_error_kind: Option<crate::launch::Fatal>,
 }
 
 /// Accumulates poses and ground truth during a run.
@@ -282,6 +286,7 @@ impl Recorder {
             source_skipped: 0,
             invalid_poses: self.invalid.clone(),
             source_error: None,
+            source_error_kind: None,
         }
     }
 }

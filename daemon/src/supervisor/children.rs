@@ -12,7 +12,7 @@ use nix::unistd::Pid;
 use tracing::warn;
 
 use super::SupervisorError;
-use crate::launch::{CONFIG_ENV, EPOCH_ENV, RESTARTS_ENV, SHM_TOO_SMALL_EXIT, SOURCE_FAILED_EXIT};
+use crate::launch::{Fatal, CONFIG_ENV, EPOCH_ENV, RESTARTS_ENV};
 
 /// A stage that ran at least this long before it died restarts after the
 /// shortest delay again: it was not crash-looping.
@@ -259,16 +259,19 @@ pub(crate) fn terminate_with_timeout(
 /// must not: its source `uri` is gone for good ([`SOURCE_FAILED_EXIT`]), or
 /// `/dev/shm` cannot hold its frames ([`SHM_TOO_SMALL_EXIT`]; its own error
 /// line says what they need and what is free). `starting`: it failed during
-/// start-up. Returns the log's `error_kind` and the reason.
+/// start-up. Returns which and the reason.
+///
+/// [`SOURCE_FAILED_EXIT`]: crate::launch::SOURCE_FAILED_EXIT
+/// [`SHM_TOO_SMALL_EXIT`]: crate::launch::SHM_TOO_SMALL_EXIT
 pub(crate) fn capture_fatal(
     status: ExitStatus,
     uri: &str,
     starting: bool,
-) -> Option<(&'static str, String)> {
+) -> Option<(Fatal, String)> {
     let code = status.code()?;
-    if code == i32::from(SOURCE_FAILED_EXIT) {
+    if code == i32::from(Fatal::SourceFailed.exit_code()) {
         Some((
-            "source_failed",
+            Fatal::SourceFailed,
             if starting {
                 format!("the source {uri} cannot be opened")
             } else {
@@ -277,9 +280,9 @@ pub(crate) fn capture_fatal(
                 )
             },
         ))
-    } else if code == i32::from(SHM_TOO_SMALL_EXIT) {
+    } else if code == i32::from(Fatal::ShmTooSmall.exit_code()) {
         Some((
-            "shm_too_small",
+            Fatal::ShmTooSmall,
             "/dev/shm cannot hold the source's frames (capture's error above says what they \
              need and what is free); capture is not restarted"
                 .into(),

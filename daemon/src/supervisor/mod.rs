@@ -91,6 +91,8 @@ pub enum SupervisorError {
         stage: &'static str,
         /// Exit status or timeout.
         reason: String,
+        /// Set when a restart would not mend it.
+        fatal: Option<crate::launch::Fatal>,
     },
     /// The supervisor's WaitSet could not be created.
     #[error("supervisor: cannot create its WaitSet")]
@@ -107,6 +109,18 @@ pub enum SupervisorError {
     /// Waiting on the WaitSet failed.
     #[error("supervisor: waiting on its WaitSet failed")]
     WaitSetRun(#[source] WaitSetRunError),
+}
+
+impl SupervisorError {
+    /// Set when a restart would not mend this (`hde run` then exits with
+    /// its [`Fatal::exit_code`](crate::launch::Fatal::exit_code)).
+    pub fn fatal(&self) -> Option<crate::launch::Fatal> {
+        match self {
+            SupervisorError::ShmTooSmall(_) => Some(crate::launch::Fatal::ShmTooSmall),
+            SupervisorError::Startup { fatal, .. } => *fatal,
+            _ => None,
+        }
+    }
 }
 
 /// What `hde run` was asked to do.
@@ -220,7 +234,7 @@ struct Supervisor<'a> {
     /// The capture timeline's epoch, once the first capture reported it.
     epoch: Option<u64>,
     finished_at: Option<Instant>,
-    source_error: Option<String>,
+    source_error: Option<(crate::launch::Fatal, String)>,
     last_pose_at: Instant,
     /// Why poses stay invalid, said once (`crate::invalid`).
     invalid: crate::invalid::Watch,
@@ -343,12 +357,14 @@ impl<'a> Supervisor<'a> {
             if let Some(status) = exited {
                 p.child = None;
                 self.stop_children();
-                let reason = capture_fatal(status, &self.cfg().source.uri, true)
-                    .filter(|_| stage == Stage::Capture)
-                    .map_or_else(|| describe(status), |(_, why)| why);
+                let fatal = capture_fatal(status, &self.cfg().source.uri, true)
+                    .filter(|_| stage == Stage::Capture);
                 return Err(SupervisorError::Startup {
                     stage: stage.name(),
-                    reason,
+                    reason: fatal
+                        .as_ref()
+                        .map_or_else(|| describe(status), |(_, why)| why.clone()),
+                    fatal: fatal.map(|(f, _)| f),
                 });
             }
             if interrupted || t0.elapsed() > timeout {
@@ -362,6 +378,7 @@ impl<'a> Supervisor<'a> {
                 return Err(SupervisorError::Startup {
                     stage: stage.name(),
                     reason: format!("no `running` report within {timeout:?}"),
+                    fatal: None,
                 });
             }
         }
@@ -458,10 +475,10 @@ impl<'a> Supervisor<'a> {
         if p.stage == Stage::Capture && (status.success() || fatal.is_some()) {
             p.child = None;
             self.finished_at = Some(now);
-            if let Some((error_kind, e)) = fatal {
-                error!(error_kind, "{e}; ending the run");
+            if let Some((kind, e)) = fatal {
+                error!(error_kind = kind.error_kind(), "{e}; ending the run");
                 self.health.error(e.clone());
-                self.source_error = Some(e);
+                self.source_error = Some((kind, e));
             } else {
                 info!("source finished");
             }
@@ -660,7 +677,10 @@ impl<'a> Supervisor<'a> {
         let frames = self.book.frames_captured(&self.rec);
         let dropped = self.book.unaccounted(&self.rec);
         let mut summary = self.rec.summary(frames, self.restarts(), dropped);
-        summary.source_error = self.source_error.take();
+        if let Some((kind, e)) = self.source_error.take() {
+            summary.source_error = Some(e);
+            summary.source_error_kind = Some(kind);
+        }
         summary.source_skipped = self.book.sum(Stage::Capture, |s| s.skipped);
         summary
     }
