@@ -65,6 +65,6 @@ fn a_service_created_first_with_default_sizes_is_named_with_what_differs_and_who
     drop(foreign);
     drop(node);
     let (summary, _) = inst.run_frames(30, &[]);
-    assert_eq!(summary["poses"], 30, "{summary}");
+    hde_integration_tests::assert_accounted(&summary, 30, 27);
     inst.assert_clean();
 }

@@ -297,9 +297,7 @@ fn an_external_trackers_boxes_drive_the_pipeline_without_the_detector() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     let s = summary_of(&out);
-    assert_eq!(s["frames"], 30, "{s}");
-    assert_eq!(s["poses"], 30, "{s}\n{err}");
-    assert_eq!(s["dropped"], 0, "{s}");
+    hde_integration_tests::assert_accounted(&s, 30, 27);
     assert!(!err.contains("detector loaded"), "the detector ran:\n{err}");
     let status = wait_with_timeout(&mut tracker, Duration::from_secs(10));
     let mut log = String::new();

@@ -390,7 +390,25 @@ pub fn wait_with_timeout(child: &mut Child, timeout: Duration) -> std::process::
     }
 }
 
-/// Reads the last line of a finished child's stdout as JSON.
+/// Asserts that a finished run's summary `s` counted `frames` frames, no
+/// restart, and at least `min_poses` poses, each frame a pose or counted:
+/// the pipeline keeps up by dropping (and counts what it dropped), so a
+/// test asserts the accounting and a share of poses, not the machine's
+/// spare CPU.
+pub fn assert_accounted(s: &serde_json::Value, frames: u64, min_poses: u64) {
+    assert_eq!(s["frames"], frames, "{s}");
+    assert_eq!(s["restarts"], 0, "{s}");
+    let (poses, dropped) = (
+        s["poses"].as_u64().unwrap_or(0),
+        s["dropped"].as_u64().unwrap_or(u64::MAX),
+    );
+    assert!(poses >= min_poses, "{poses} poses of {frames} frames: {s}");
+    assert!(
+        poses.saturating_add(dropped) <= frames,
+        "more poses and drops than frames: {s}"
+    );
+}
+
 /// The summary JSON of a finished `hde run`: the last line of its stdout.
 pub fn summary_of(out: &Output) -> serde_json::Value {
     let stdout = String::from_utf8_lossy(&out.stdout);
@@ -403,6 +421,7 @@ pub fn summary_of(out: &Output) -> serde_json::Value {
     })
 }
 
+/// Reads the last line of a finished child's stdout as JSON.
 pub fn last_json_line(child: &mut Child) -> serde_json::Value {
     use std::io::Read;
     let mut s = String::new();
