@@ -148,21 +148,9 @@ fn main() -> Result<()> {
     println!("|---|---|---|---|---|---|---|---|");
     let reference = &runs[0][0].found;
     for (name, v) in variants.iter().map(|v| &v.0).zip(&runs) {
-        let q = realcam::quality(&v[0].found, reference);
         println!(
-            "| {name} | {} ({}) | {} | {} ({}) | {} | {} ({}) | {} ({}) | {} ({}) |",
-            q.persons_detected,
-            q.reference_detected,
-            q.detected_matched,
-            q.persons_tracked,
-            q.reference_tracked,
-            q.tracked_matched,
-            q.person_tracks,
-            q.reference_tracks,
-            q.actor_switches,
-            q.reference_switches,
-            q.poses,
-            q.reference_poses
+            "{}",
+            realcam::quality(&v[0].found, reference).markdown_row(name)
         );
     }
     if std::env::var_os("REALCAM_ACTORS").is_some() {

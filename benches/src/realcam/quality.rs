@@ -66,6 +66,30 @@ pub struct Quality {
     pub reference_poses: usize,
 }
 
+impl Quality {
+    /// The Markdown table row of run `name`: each figure with the
+    /// reference's in brackets, in the columns `persons detected (ref) |
+    /// matched | tracked (ref) | matched | person tracks (ref) | actor
+    /// switches (ref) | poses (ref)`.
+    pub fn markdown_row(&self, name: &str) -> String {
+        format!(
+            "| {name} | {} ({}) | {} | {} ({}) | {} | {} ({}) | {} ({}) | {} ({}) |",
+            self.persons_detected,
+            self.reference_detected,
+            self.detected_matched,
+            self.persons_tracked,
+            self.reference_tracked,
+            self.tracked_matched,
+            self.person_tracks,
+            self.reference_tracks,
+            self.actor_switches,
+            self.reference_switches,
+            self.poses,
+            self.reference_poses
+        )
+    }
+}
+
 fn switches(found: &[FrameFound]) -> usize {
     let actors: Vec<u64> = found.iter().map(|f| f.actor).filter(|&a| a != 0).collect();
     actors.windows(2).filter(|w| w[0] != w[1]).count()

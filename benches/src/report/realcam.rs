@@ -112,22 +112,7 @@ fn steps_row(s: &mut String, name: &str, ip: &InProcess) {
 }
 
 fn quality_row(s: &mut String, name: &str, q: &Quality) {
-    let _ = writeln!(
-        s,
-        "| {name} | {} ({}) | {} | {} ({}) | {} | {} ({}) | {} ({}) | {} ({}) |",
-        q.persons_detected,
-        q.reference_detected,
-        q.detected_matched,
-        q.persons_tracked,
-        q.reference_tracked,
-        q.tracked_matched,
-        q.person_tracks,
-        q.reference_tracks,
-        q.actor_switches,
-        q.reference_switches,
-        q.poses,
-        q.reference_poses
-    );
+    let _ = writeln!(s, "{}", q.markdown_row(name));
 }
 
 /// The section.
