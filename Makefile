@@ -8,7 +8,7 @@ ORT_DIR    := .deps/onnxruntime
 ORT_LIB    := $(ORT_DIR)/libonnxruntime.so.1.31.1
 HDE        := target/release/hde
 
-.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall deb deb-amd64 deb-arm64 clean distclean python mavlink-sim label-page-test
+.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall deb deb-amd64 deb-arm64 clean distclean python mavlink-sim mcap-venv label-page-test
 
 all: build
 
@@ -77,6 +77,18 @@ $(MAV_STAMP): tests/requirements-mavlink.txt
 
 mavlink-sim: $(MAV_STAMP)
 
+## mcap-venv: the independent MCAP reader of tests/test_mcap_read.py (PyPI
+## mcap and mcap-protobuf-support, pinned in tests/requirements-mcap.txt)
+## in the venv .deps/mcap-venv
+MCAP_VENV  := .deps/mcap-venv
+MCAP_STAMP := $(MCAP_VENV)/.hde-pins
+$(MCAP_STAMP): tests/requirements-mcap.txt
+	$(PYTHON) -m venv $(MCAP_VENV)
+	$(MCAP_VENV)/bin/pip install -q -r $<
+	cp $< $@
+
+mcap-venv: $(MCAP_STAMP)
+
 ## label-page-test: the labelling page (`hde-train label DIR --serve`) in a
 ## real browser: Debian's chromium and chromium-driver, selenium and pytest
 ## (pinned, train/tests/label_page/requirements.txt) in .deps/page-venv
@@ -97,9 +109,10 @@ label-page-test: build $(BROWSER_STAMP) $(PAGE_STAMP)
 ## test: formatting, lints and the whole test suite (Rust, then the Python
 ## package's pytest against a running pipeline, then the labelling page in a
 ## browser)
-test: build lint python mavlink-sim $(BROWSER_STAMP) $(PAGE_STAMP)
+test: build lint python mavlink-sim mcap-venv $(BROWSER_STAMP) $(PAGE_STAMP)
 	$(CARGO) test --release --workspace --no-fail-fast
 	$(PY_VENV)/bin/pytest -q client/python/tests
+	$(MCAP_VENV)/bin/pytest -q tests/test_mcap_read.py
 	$(PAGE_VENV)/bin/pytest -q train/tests/label_page
 	$(CARGO) bench --workspace --no-run
 

@@ -1,6 +1,6 @@
 //! The hde perception daemon as a library: capture sources, the stage
 //! processes, the supervisor, and the tools around them (status, summary,
-//! annotation, track recording, service-manager notification). The `hde` binary is a thin CLI over it.
+//! annotation, track recording, MCAP recording and the Foxglove live view, service-manager notification). The `hde` binary is a thin CLI over it.
 //!
 //! Data flow (each box its own process, each arrow an iceoryx2 service):
 //!
@@ -22,6 +22,7 @@ pub mod contract;
 pub mod invalid;
 pub mod ipc;
 pub mod launch;
+pub mod mcap;
 pub mod notify;
 pub mod procfs;
 pub mod quantile;

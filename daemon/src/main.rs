@@ -45,6 +45,10 @@ enum Command {
     /// (what `hde run --record-tracks DIR` starts beside the stages).
     #[command(hide = true)]
     Record(RecordArgs),
+    /// Record a running pipeline as MCAP and/or serve it to Foxglove (what
+    /// `hde run --record FILE` / `--foxglove ADDR` starts beside the stages).
+    #[command(hide = true)]
+    Mcap(McapCmdArgs),
     /// Bridge the flight controller to `camera_pose`: MAVLink attitude,
     /// position and gimbal attitude from `[mavlink] url`, clock-aligned by
     /// TIMESYNC, with the mount and `[camera]`'s intrinsics. `hde run`
@@ -122,14 +126,17 @@ struct RunArgs {
     /// ground pose). A later run into the same folder adds sequences.
     #[arg(long, value_name = "DIR")]
     record_tracks: Option<PathBuf>,
-    /// Stop recording (not the run) once this many MB were written.
-    #[arg(long, value_name = "MB", requires = "record_tracks", default_value_t = hde_daemon::record::DEFAULT_MAX_MB)]
+    /// Stop recording (--record-tracks or --record; not the run) once
+    /// this many MB were written.
+    #[arg(long, value_name = "MB", default_value_t = hde_daemon::record::DEFAULT_MAX_MB)]
     record_max_mb: u64,
     /// Whose crops to record: the chosen actor's (the crops infer gets,
     /// with their poses) or every detected actor's (a sequence per person
     /// of a busy scene, cut by the crop stage's kernel).
     #[arg(long, value_enum, requires = "record_tracks", default_value_t)]
     record_actors: hde_daemon::record::RecordActors,
+    #[command(flatten)]
+    mcap: hde_daemon::mcap::McapArgs,
     /// Stop after this many captured frames and print the summary JSON.
     #[arg(long)]
     frames: Option<u64>,
@@ -212,6 +219,14 @@ struct RecordArgs {
     /// Whose crops (see `hde run --record-actors`).
     #[arg(long, value_enum, default_value_t)]
     actors: hde_daemon::record::RecordActors,
+    #[command(flatten)]
+    instance: InstanceArgs,
+}
+
+#[derive(Args)]
+struct McapCmdArgs {
+    #[command(flatten)]
+    opts: hde_daemon::mcap::McapOptions,
     #[command(flatten)]
     instance: InstanceArgs,
 }
@@ -384,6 +399,14 @@ fn run(args: RunArgs) -> Result<()> {
             format!("cannot create the --record-tracks folder {}", dir.display())
         })?;
     }
+    // Before any stage starts: an existing file, a bad rate or address.
+    let mcap = args
+        .mcap
+        .options(args.record_max_mb)
+        .map_err(anyhow::Error::msg)?;
+    if mcap.is_some() && args.annotate.is_some() && args.record_tracks.is_some() {
+        bail!("--annotate, --record-tracks and --record/--foxglove together need more frame subscribers than the frames service has (4); drop one");
+    }
     let exe = std::env::current_exe().context("cannot find the hde executable")?;
     let summary = supervisor::run(&RunOptions {
         config: cfg,
@@ -399,6 +422,7 @@ fn run(args: RunArgs) -> Result<()> {
                 max_bytes: args.record_max_mb.saturating_mul(1 << 20),
                 actors: args.record_actors,
             }),
+        mcap,
         live: !args.quiet,
     })?;
     // A reader that went away (a closed pipe) must not turn a clean stop
@@ -566,6 +590,14 @@ fn main() -> ExitCode {
                     cfg.validate("--url")?;
                 }
                 hde_daemon::bridge::run(&cfg).map_err(Into::into)
+            })
+        }
+        Command::Mcap(a) => {
+            hde_daemon::signals::block_termination();
+            load_config(&a.instance).and_then(|cfg| {
+                hde_daemon::mcap::run(&cfg, &a.opts)
+                    .map(|_| ())
+                    .map_err(Into::into)
             })
         }
         Command::Record(a) => {

@@ -125,6 +125,8 @@ pub struct RunOptions {
     pub annotate: Option<PathBuf>,
     /// Record tracks (`hde record`, a helper process like the annotator).
     pub record: Option<crate::record::RecordOptions>,
+    /// Record an MCAP file and/or serve Foxglove (`hde mcap`, a helper).
+    pub mcap: Option<crate::mcap::McapOptions>,
     /// Print the live line (at most once a second).
     pub live: bool,
 }
@@ -282,6 +284,9 @@ impl<'a> Supervisor<'a> {
         }
         if let Some(r) = &self.opts.record {
             wanted.push(("record", "recorder", r.helper_args()));
+        }
+        if let Some(m) = &self.opts.mcap {
+            wanted.push(("mcap", "MCAP recorder", m.helper_args()));
         }
         for (name, who, args) in wanted {
             let child = self.launcher.spawn_helper(name, &args)?;

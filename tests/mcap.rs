@@ -1,0 +1,388 @@
+//! `hde run --record FILE.mcap`: a synthetic run and a vtest run recorded
+//! and read back with the `mcap` crate (schemas, channel counts, one
+//! decoded message of each channel); an existing file refused before any
+//! stage starts; the size limit and a full disk stop the recording, not
+//! the run.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Output, Stdio};
+use std::time::Duration;
+
+use foxglove::schemas::{
+    CameraCalibration, CompressedImage, FrameTransform, ImageAnnotations, PoseInFrame, RawImage,
+    SceneUpdate,
+};
+use foxglove::Decode;
+use hde_integration_tests::{repo_root, summary_of, Instance};
+
+/// One pipeline at a time: what is checked (every pose recorded) should
+/// not depend on how many run beside it on a small machine.
+static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn temp(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hde-mcap-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn run(inst: &Instance, args: &[&str]) -> Output {
+    let mut all = vec!["run", "--quiet"];
+    all.extend_from_slice(args);
+    inst.hde(&all)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .output()
+        .expect("start hde run")
+}
+
+fn ok(out: &Output) -> (serde_json::Value, String) {
+    let log = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(out.status.success(), "{}\n{log}", out.status);
+    (summary_of(out), log)
+}
+
+/// The recorder's `summary=` line.
+fn recorder_summary(log: &str) -> serde_json::Value {
+    let line = log
+        .lines()
+        .find(|l| l.contains("mcap recorder finished"))
+        .unwrap_or_else(|| panic!("no recorder summary in\n{log}"));
+    serde_json::from_str(line.split_once("summary=").unwrap().1).unwrap()
+}
+
+/// One message: (sequence, log time, data).
+type Message = (u32, u64, Vec<u8>);
+
+/// A recording's messages: topic → (schema name, messages).
+struct Recording {
+    channels: BTreeMap<String, (String, Vec<Message>)>,
+}
+
+impl Recording {
+    fn read(path: &Path) -> Recording {
+        let bytes = std::fs::read(path).unwrap();
+        // A complete file: its summary section is there.
+        let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary");
+        let mut channels = BTreeMap::new();
+        for c in summary.channels.values() {
+            let schema = c
+                .schema
+                .as_ref()
+                .map(|s| s.name.clone())
+                .unwrap_or_default();
+            channels.insert(c.topic.clone(), (schema, Vec::new()));
+        }
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            let e = channels.get_mut(&m.channel.topic).unwrap();
+            e.1.push((m.sequence, m.log_time, m.data.into_owned()));
+        }
+        Recording { channels }
+    }
+
+    fn count(&self, topic: &str) -> usize {
+        self.channels.get(topic).map_or(0, |c| c.1.len())
+    }
+
+    fn first(&self, topic: &str) -> &[u8] {
+        let c = &self.channels[topic];
+        &c.1.first()
+            .unwrap_or_else(|| panic!("no message on {topic}"))
+            .2
+    }
+
+    fn json(&self, topic: &str) -> Vec<serde_json::Value> {
+        self.channels[topic]
+            .1
+            .iter()
+            .map(|m| serde_json::from_slice(&m.2).unwrap())
+            .collect()
+    }
+}
+
+const SCHEMAS: [(&str, &str); 11] = [
+    ("/hde/camera_calibration", "foxglove.CameraCalibration"),
+    ("/hde/annotations/boxes", "foxglove.ImageAnnotations"),
+    ("/hde/annotations/heading", "foxglove.ImageAnnotations"),
+    ("/tf", "foxglove.FrameTransform"),
+    ("/hde/actor/pose", "foxglove.PoseInFrame"),
+    ("/hde/actor/path", "foxglove.SceneUpdate"),
+    ("/hde/actor/pose_json", "hde.ActorPose"),
+    ("/hde/detections", "hde.Detections"),
+    ("/hde/camera_pose", "hde.CameraPose"),
+    ("/hde/stats", "hde.StageStats"),
+    ("/hde/image", ""),
+];
+
+/// Schemas present; one message of every channel decoded.
+fn check_channels(r: &Recording, raw: bool) {
+    for (topic, schema) in SCHEMAS {
+        let got = &r.channels.get(topic).unwrap_or_else(|| panic!("{topic}")).0;
+        if topic == "/hde/image" {
+            let want = if raw {
+                "foxglove.RawImage"
+            } else {
+                "foxglove.CompressedImage"
+            };
+            assert_eq!(got, want);
+        } else {
+            assert_eq!(got, schema, "{topic}");
+        }
+    }
+    let cal = CameraCalibration::decode(r.first("/hde/camera_calibration")).unwrap();
+    assert!(
+        cal.k[0] > 0.0 && cal.k.len() == 9 && cal.p.len() == 12,
+        "{cal:?}"
+    );
+    assert_eq!(cal.frame_id, "camera");
+    let (w, h) = (cal.width, cal.height);
+    if raw {
+        let img = RawImage::decode(r.first("/hde/image")).unwrap();
+        assert_eq!(
+            (img.width, img.height, img.encoding.as_str()),
+            (w, h, "rgb8")
+        );
+        assert_eq!(img.data.len(), (w * h * 3) as usize);
+    } else {
+        let img = CompressedImage::decode(r.first("/hde/image")).unwrap();
+        assert_eq!(img.format, "jpeg");
+        let d = image::load_from_memory(&img.data).unwrap();
+        assert_eq!((d.width(), d.height()), (w, h));
+    }
+    // The first box set with a box (a real camera's first frame has none).
+    let boxes = r.channels["/hde/annotations/boxes"]
+        .1
+        .iter()
+        .map(|m| ImageAnnotations::decode(&m.2[..]).unwrap())
+        .find(|a| !a.points.is_empty())
+        .expect("a frame with boxes");
+    assert!(boxes.texts[0].text.starts_with('#'), "{boxes:?}");
+    let heading = ImageAnnotations::decode(r.first("/hde/annotations/heading")).unwrap();
+    assert_eq!(heading.points.len(), 2, "the arrow's shaft and head");
+    assert_eq!(heading.circles.len(), 1, "the foot point");
+    let tf = FrameTransform::decode(r.first("/tf")).unwrap();
+    assert_eq!(
+        (tf.parent_frame_id.as_str(), tf.child_frame_id.as_str()),
+        ("world", "drone")
+    );
+    let pose = PoseInFrame::decode(r.first("/hde/actor/pose")).unwrap();
+    assert_eq!(pose.frame_id, "world");
+    let path = SceneUpdate::decode(r.first("/hde/actor/path")).unwrap();
+    assert!(!path.entities[0].lines[0].points.is_empty());
+    let p = &r.json("/hde/actor/pose_json")[0];
+    assert!(p["covariance"].as_array().unwrap().len() == 9 && p["velocity"].is_array());
+    assert!(r.json("/hde/detections")[0]["boxes"].is_array());
+    assert_eq!(
+        r.json("/hde/camera_pose")[0]["rotation"]
+            .as_array()
+            .unwrap()
+            .len(),
+        9
+    );
+    assert!(r.json("/hde/stats")[0]["stage"].is_string());
+}
+
+#[test]
+fn a_synthetic_run_is_recorded_in_foxglove_schemas_and_reads_back() {
+    let _one = serial();
+    let inst = Instance::new("mcapsyn", "");
+    let dir = temp("syn");
+    let file = dir.join("run.mcap");
+    let (s, log) = ok(&run(
+        &inst,
+        &["--frames", "90", "--record", file.to_str().unwrap()],
+    ));
+    let rec = recorder_summary(&log);
+    let r = Recording::read(&file);
+    check_channels(&r, false);
+    let poses = s["poses"].as_u64().unwrap() as usize;
+    assert_eq!(s["frames"], 90);
+    // Every pose and box set the pipeline made is recorded, unless the
+    // recorder said it dropped some.
+    let dropped = rec["dropped_behind"].as_u64().unwrap() as usize;
+    for topic in [
+        "/hde/actor/pose_json",
+        "/hde/detections",
+        "/hde/camera_pose",
+    ] {
+        let n = r.count(topic);
+        assert!(
+            n <= 90 && n + dropped >= poses.min(90),
+            "{topic}: {n}, {rec}"
+        );
+    }
+    if dropped == 0 {
+        assert_eq!(r.count("/hde/actor/pose_json"), poses, "{rec}");
+    }
+    assert_eq!(r.count("/tf"), 2 * r.count("/hde/camera_pose"));
+    // 10 images a second of 3 s at 30 fps (one per 3 frames).
+    let images = r.count("/hde/image");
+    assert!(images <= 31 && images + dropped >= 25, "{images}: {rec}");
+    assert_eq!(r.count("/hde/camera_calibration"), images);
+    // Time stamps are the frames' capture_ns; sequences their seq.
+    let pj = r.json("/hde/actor/pose_json");
+    for (m, j) in r.channels["/hde/actor/pose_json"].1.iter().zip(&pj) {
+        assert_eq!(u64::from(m.0), j["seq"].as_u64().unwrap());
+        assert_eq!(m.1, j["capture_ns"].as_u64().unwrap());
+    }
+    assert_eq!(
+        rec["written"]["/hde/image"].as_u64().unwrap() as usize,
+        images
+    );
+    assert!(rec["stopped"].is_null(), "{rec}");
+    let _ = std::fs::remove_dir_all(&dir);
+    inst.assert_clean_within(Duration::from_secs(2));
+}
+
+#[test]
+fn an_existing_file_is_refused_before_any_stage_starts() {
+    let inst = Instance::new("mcapexist", "");
+    let dir = temp("exist");
+    let file = dir.join("run.mcap");
+    std::fs::write(&file, b"an earlier recording").unwrap();
+    let out = run(
+        &inst,
+        &["--frames", "30", "--record", file.to_str().unwrap()],
+    );
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        log.contains("the file exists; hde never overwrites a recording"),
+        "{log}"
+    );
+    assert!(!log.contains("stage running"), "{log}");
+    assert_eq!(std::fs::read(&file).unwrap(), b"an earlier recording");
+    // A non-loopback live view needs asking for.
+    let out = run(&inst, &["--frames", "30", "--foxglove", "0.0.0.0:8765"]);
+    let log = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && log.contains("--foxglove-any-address"),
+        "{log}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+    inst.assert_clean_within(Duration::from_secs(2));
+}
+
+#[test]
+fn the_size_limit_closes_a_readable_recording_and_the_run_goes_on() {
+    let _one = serial();
+    let inst = Instance::new("mcapsize", "");
+    let dir = temp("size");
+    let file = dir.join("run.mcap");
+    let (s, log) = ok(&run(
+        &inst,
+        &[
+            "--frames",
+            "60",
+            "--record",
+            file.to_str().unwrap(),
+            "--record-images",
+            "raw",
+            "--record-image-hz",
+            "0",
+            "--record-max-mb",
+            "3",
+        ],
+    ));
+    assert_eq!(
+        (s["frames"].as_u64(), s["poses"].as_u64()),
+        (Some(60), Some(60)),
+        "{s}"
+    );
+    let rec = recorder_summary(&log);
+    assert_eq!(rec["stopped"], "size_limit", "{rec}");
+    assert!(
+        log.contains("reached the --record-max-mb limit of 3 MB"),
+        "{log}"
+    );
+    let size = std::fs::metadata(&file).unwrap().len();
+    assert!(size <= 3 << 20, "{size}");
+    // Closed properly: the summary is there and what it holds decodes.
+    let r = Recording::read(&file);
+    assert!(r.count("/hde/image") >= 1);
+    assert!(r.count("/hde/image") < 60);
+    let _ = std::fs::remove_dir_all(&dir);
+    inst.assert_clean_within(Duration::from_secs(2));
+}
+
+#[test]
+fn a_full_disk_stops_the_recording_not_the_run() {
+    let _one = serial();
+    let inst = Instance::new("mcapfull", "");
+    let dir = temp("full");
+    let file = dir.join("run.mcap");
+    let script = "mount -t tmpfs -o size=1m hde-mcap-test \"$0\" || exit 99; \"$@\"";
+    let f = file.to_str().unwrap();
+    let out = inst.run_in_mount_namespace(
+        script,
+        dir.as_os_str(),
+        &[
+            "--frames",
+            "120",
+            "--record",
+            f,
+            "--record-images",
+            "raw",
+            "--record-image-hz",
+            "0",
+        ],
+    );
+    let (s, log) = ok(&out);
+    assert_eq!(s["frames"], 120, "{s}");
+    assert!(
+        s["poses"].as_u64().unwrap() >= 115,
+        "the pipeline went on: {s}"
+    );
+    let stop = format!("recording stopped: the disk of {f} is full");
+    let errors = log
+        .lines()
+        .filter(|l| l.contains("ERROR") && l.contains(&stop));
+    assert_eq!(errors.count(), 1, "{log}");
+    assert_eq!(recorder_summary(&log)["stopped"], "disk_full", "{log}");
+    let _ = std::fs::remove_dir_all(&dir);
+    inst.assert_clean_within(Duration::from_secs(2));
+}
+
+#[test]
+fn a_vtest_run_is_recorded_with_its_detections() {
+    let _one = serial();
+    let video = repo_root().join(".deps/media/vtest.avi");
+    assert!(
+        video.is_file(),
+        "{} is missing: run `make setup`",
+        video.display()
+    );
+    let cfg = std::fs::read_to_string(repo_root().join("deploy/vtest.toml")).unwrap();
+    let inst = Instance::new("mcapvtest", &cfg);
+    let dir = temp("vtest");
+    let file = dir.join("vtest.mcap");
+    // vtest.avi frames 350-794 are reserved: 40 of frames 0-349 only.
+    let (s, log) = ok(&run(
+        &inst,
+        &["--frames", "40", "--record", file.to_str().unwrap()],
+    ));
+    assert_eq!(s["frames"], 40, "{s}");
+    let r = Recording::read(&file);
+    check_channels(&r, false);
+    let rec = recorder_summary(&log);
+    assert!(r.count("/hde/detections") + rec["dropped_behind"].as_u64().unwrap() as usize >= 40);
+    let most = r
+        .json("/hde/detections")
+        .iter()
+        .map(|d| d["boxes"].as_array().unwrap().len())
+        .max()
+        .unwrap();
+    assert!(most >= 2, "several people are detected: {most}");
+    assert!(r
+        .json("/hde/detections")
+        .iter()
+        .all(|d| d["seq"].as_u64().unwrap() < 350));
+    let _ = std::fs::remove_dir_all(&dir);
+    inst.assert_clean_within(Duration::from_secs(2));
+}
