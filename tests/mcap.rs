@@ -1,8 +1,9 @@
-//! `hde run --record FILE.mcap`: a synthetic run and a vtest run recorded
-//! and read back with the `mcap` crate (schemas, channel counts, one
-//! decoded message of each channel); an existing file refused before any
-//! stage starts; the size limit and a full disk stop the recording, not
-//! the run.
+//! `hde run --record FILE.mcap`, `--source mcap:FILE` and `--foxglove`:
+//! a synthetic run and a vtest run recorded and read back with the `mcap`
+//! crate (schemas, channel counts, one decoded message of each channel);
+//! an existing file refused before any stage starts; the size limit and a
+//! full disk stop the recording, not the run; a raw recording replayed
+//! gives the recorded poses bit for bit.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -345,6 +346,109 @@ fn a_full_disk_stops_the_recording_not_the_run() {
         .filter(|l| l.contains("ERROR") && l.contains(&stop));
     assert_eq!(errors.count(), 1, "{log}");
     assert_eq!(recorder_summary(&log)["stopped"], "disk_full", "{log}");
+    let _ = std::fs::remove_dir_all(&dir);
+    inst.assert_clean_within(Duration::from_secs(2));
+}
+
+/// Every pose's numbers as bits (NaN as null), by seq.
+fn pose_bits(r: &Recording) -> BTreeMap<u64, Vec<Option<u64>>> {
+    let keys = [
+        "x",
+        "y",
+        "theta_world",
+        "theta_image",
+        "confidence",
+        "range_m",
+    ];
+    r.json("/hde/actor/pose_json")
+        .iter()
+        .map(|p| {
+            let mut v: Vec<Option<u64>> = keys
+                .iter()
+                .map(|k| p[k].as_f64().map(f64::to_bits))
+                .collect();
+            for k in ["covariance", "velocity", "box"] {
+                v.extend(
+                    p[k].as_array()
+                        .unwrap()
+                        .iter()
+                        .map(|x| x.as_f64().map(f64::to_bits)),
+                );
+            }
+            v.push(p["status"].as_u64());
+            v.push(p["track_id"].as_u64());
+            (p["seq"].as_u64().unwrap(), v)
+        })
+        .collect()
+}
+
+#[test]
+fn a_raw_recording_replays_to_the_recorded_poses_bit_for_bit() {
+    let _one = serial();
+    // Without the detector the replay publishes the recorded boxes (the
+    // synthetic run's), as the recorded run had them.
+    let inst = Instance::new("mcapreplay", "[detect]\nmode = \"off\"\n");
+    let dir = temp("replay");
+    let (a, b, c) = (dir.join("a.mcap"), dir.join("b.mcap"), dir.join("c.mcap"));
+    let raw = ["--record-images", "raw", "--record-image-hz", "0"];
+    let mut args = vec![
+        "--frames",
+        "45",
+        "--fps",
+        "15",
+        "--record",
+        a.to_str().unwrap(),
+    ];
+    args.extend(raw);
+    let (s1, log1) = ok(&run(&inst, &args));
+    let src = format!("mcap:{}", a.display());
+    let mut args = vec!["--source", &src, "--record", b.to_str().unwrap()];
+    args.extend(raw);
+    let (s2, log2) = ok(&run(&inst, &args));
+    let (ra, rb) = (Recording::read(&a), Recording::read(&b));
+    assert_eq!(s2["frames"], 45, "every recorded frame replayed: {s2}");
+    let (pa, pb) = (pose_bits(&ra), pose_bits(&rb));
+    assert_eq!(
+        pa.len() as u64,
+        s1["poses"].as_u64().unwrap(),
+        "{}",
+        recorder_summary(&log1)
+    );
+    assert_eq!(
+        pb.len() as u64,
+        s2["poses"].as_u64().unwrap(),
+        "{}",
+        recorder_summary(&log2)
+    );
+    assert_eq!(pa.len(), 45, "{s1}");
+    for (seq, want) in &pa {
+        assert_eq!(pb.get(seq), Some(want), "pose of frame {seq}");
+    }
+    // The replayed frames are the recorded ones, byte for byte.
+    assert_eq!(
+        ra.channels["/hde/image"].1.len(),
+        rb.channels["/hde/image"].1.len()
+    );
+    for (x, y) in ra.channels["/hde/image"]
+        .1
+        .iter()
+        .zip(&rb.channels["/hde/image"].1)
+    {
+        let (x, y) = (
+            RawImage::decode(&x.2[..]).unwrap(),
+            RawImage::decode(&y.2[..]).unwrap(),
+        );
+        assert!(x.data == y.data);
+    }
+    // A JPEG recording replays too, lossy: every frame a pose, near the
+    // recorded ones, not equal.
+    let mut args = vec!["--source", &src, "--record", c.to_str().unwrap()];
+    args.extend(["--record-image-hz", "0"]);
+    let (s3, _) = ok(&run(&inst, &args));
+    assert_eq!(s3["poses"], 45, "{s3}");
+    let jpeg_src = format!("mcap:{}", c.display());
+    let (s4, _) = ok(&run(&inst, &["--source", &jpeg_src]));
+    assert_eq!(s4["frames"], 45, "{s4}");
     let _ = std::fs::remove_dir_all(&dir);
     inst.assert_clean_within(Duration::from_secs(2));
 }

@@ -27,13 +27,17 @@ pub enum SourceUri {
     Gst(String),
     /// A folder of images in name order.
     Images(PathBuf),
+    /// A recording of `hde run --record` (MCAP), replayed.
+    Mcap(PathBuf),
 }
 
 /// A `--source` that cannot be parsed.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum SourceError {
     /// Unknown scheme.
-    #[error("unknown source {0:?}: use synthetic, file:PATH, gst:PIPELINE or images:DIR")]
+    #[error(
+        "unknown source {0:?}: use synthetic, file:PATH, gst:PIPELINE, images:DIR or mcap:FILE"
+    )]
     Unknown(String),
     /// Scheme without its argument.
     #[error("source {0:?} needs an argument after the colon")]
@@ -41,7 +45,8 @@ pub enum SourceError {
 }
 
 impl SourceUri {
-    /// Parses `synthetic`, `file:PATH`, `gst:PIPELINE` or `images:DIR`.
+    /// Parses `synthetic`, `file:PATH`, `gst:PIPELINE`, `images:DIR` or
+    /// `mcap:FILE`.
     pub fn parse(s: &str) -> Result<SourceUri, SourceError> {
         if s == "synthetic" {
             return Ok(SourceUri::Synthetic);
@@ -56,6 +61,7 @@ impl SourceUri {
             "file" => Ok(SourceUri::File(rest.into())),
             "gst" => Ok(SourceUri::Gst(rest.to_owned())),
             "images" => Ok(SourceUri::Images(rest.into())),
+            "mcap" => Ok(SourceUri::Mcap(rest.into())),
             _ => Err(SourceError::Unknown(s.to_owned())),
         }
     }
@@ -71,7 +77,7 @@ impl SourceUri {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Source {
-    /// `synthetic`, `file:PATH`, `gst:PIPELINE` or `images:DIR`.
+    /// `synthetic`, `file:PATH`, `gst:PIPELINE`, `images:DIR` or `mcap:FILE`.
     pub uri: String,
     /// Frame rate of sources that have none of their own.
     pub fps: f64,
@@ -82,7 +88,8 @@ pub struct Source {
     /// `file:` / `images:`: at end of stream start again (`--loop`).
     #[serde(rename = "loop")]
     pub looping: bool,
-    /// `file:` / `images:` play at their own frame rate, like a camera;
+    /// `file:` / `images:` / `mcap:` play at their own frame rate (a
+    /// recording: its recorded times), like a camera;
     /// `false`: as fast as the pipeline takes them.
     pub realtime: bool,
     /// A real source without a frame for this long is reported stalled
@@ -275,6 +282,10 @@ mod tests {
         assert_eq!(
             SourceUri::parse("images:shots"),
             Ok(SourceUri::Images("shots".into()))
+        );
+        assert_eq!(
+            SourceUri::parse("mcap:run.mcap"),
+            Ok(SourceUri::Mcap("run.mcap".into()))
         );
         assert!(matches!(
             SourceUri::parse("file:"),

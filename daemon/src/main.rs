@@ -107,9 +107,9 @@ struct Common {
 struct RunArgs {
     #[command(flatten)]
     common: Common,
-    /// Frame source: synthetic, file:PATH, gst:PIPELINE or images:DIR
-    /// (e.g. `gst:v4l2src device=/dev/video0`; hde appends the RGB caps and
-    /// the appsink).
+    /// Frame source: synthetic, file:PATH, gst:PIPELINE, images:DIR or
+    /// mcap:FILE (e.g. `gst:v4l2src device=/dev/video0`; hde appends the RGB
+    /// caps and the appsink; mcap: replays a `--record` recording).
     #[arg(long)]
     source: Option<String>,
     /// file: / images: start again at the end instead of stopping.
@@ -363,7 +363,9 @@ fn run(args: RunArgs) -> Result<()> {
     cfg.validate("command line")?;
     // A recording that is not there fails here, before any stage starts.
     match hde_daemon::source::SourceUri::parse(&cfg.source.uri)? {
-        hde_daemon::source::SourceUri::File(p) | hde_daemon::source::SourceUri::Images(p) => {
+        hde_daemon::source::SourceUri::File(p)
+        | hde_daemon::source::SourceUri::Images(p)
+        | hde_daemon::source::SourceUri::Mcap(p) => {
             std::fs::metadata(&p).with_context(|| {
                 format!("source {}: cannot read {}", cfg.source.uri, p.display())
             })?;

@@ -265,6 +265,7 @@ impl FrameSource for GstSource {
             height: h,
             stride,
             data,
+            recorded: None,
         };
         frame.check().map_err(|reason| OpenError::BadFrame {
             uri: self.uri.clone(),

@@ -103,6 +103,7 @@ impl FrameSource for ImageSource {
                         height,
                         stride: 3 * width as usize,
                         data: img.as_raw(),
+                        recorded: None,
                     }));
                 }
                 Err(e) => {

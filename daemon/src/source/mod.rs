@@ -11,12 +11,15 @@
 //! * `file:<path>` — a video file through `decodebin` (same type);
 //! * `images:<dir>` — the images of a folder in name order
 //!   ([`images::ImageSource`]);
+//! * `mcap:<file>` — a recording of `hde run --record` ([`mcap::McapSource`]),
+//!   with its camera poses and box sets ([`Recorded`]);
 //! * `synthetic` — the built-in aerial scene with ground truth.
 //!
 //! The string is parsed with the config ([`SourceUri`], in `hde-config`).
 
 pub mod gst;
 pub mod images;
+pub mod mcap;
 
 use std::path::PathBuf;
 use std::time::Duration;
@@ -111,6 +114,22 @@ pub struct RawFrame<'a> {
     pub stride: usize,
     /// RGB8 rows; at least `stride × (height − 1) + 3 × width` bytes.
     pub data: &'a [u8],
+    /// What a recording holds about the frame (`mcap:` only).
+    pub recorded: Option<&'a Recorded>,
+}
+
+/// What a recording (`mcap:`) holds about one frame besides its pixels.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Recorded {
+    /// Time since the recording's first frame, ns.
+    pub offset_ns: u64,
+    /// Its capture time on this run's clock at the recorded spacing (at its
+    /// own pace); `None`: the instant it is received (as fast as possible).
+    pub capture_ns: Option<u64>,
+    /// The recorded camera pose (its `meta` is the new frame's).
+    pub camera: Option<hde_shm_types::CameraPose>,
+    /// The recorded box set (its `meta` is the new frame's).
+    pub detections: Option<hde_shm_types::Detections>,
 }
 
 impl RawFrame<'_> {
@@ -163,7 +182,7 @@ pub trait FrameSource {
     }
 }
 
-/// Opens a real source (`file:`, `gst:` or `images:`); `None` for
+/// Opens a real source (`file:`, `gst:`, `images:` or `mcap:`); `None` for
 /// `synthetic`.
 pub fn open(
     uri: &SourceUri,
@@ -180,6 +199,9 @@ pub fn open(
         SourceUri::Images(dir) => {
             images::ImageSource::open(dir, opts).map(|s| Box::new(s) as Box<dyn FrameSource>)
         }
+        SourceUri::Mcap(file) => {
+            mcap::McapSource::open(file, opts).map(|s| Box::new(s) as Box<dyn FrameSource>)
+        }
     })
 }
 
@@ -195,6 +217,7 @@ mod tests {
             height: h,
             stride,
             data: &data[..len],
+            recorded: None,
         };
         assert!(f(10, 4, 30, 120).check().is_ok());
         assert!(f(10, 4, 32, 120).check().is_err()); // 3 × 32 + 30 > 120

@@ -366,8 +366,16 @@ fn run_real(cfg: &Config, uri: &SourceUri, epoch_ns: Option<u64>) -> Result<Stag
         &open::FRAMES,
         first.data.len(),
     )?;
-    let poses = (cfg.camera.pose == hde_config::CameraPose::Static)
+    // A recording replayed with `camera.pose = "external"` (the default)
+    // publishes its own recorded camera poses.
+    let replay = matches!(uri, SourceUri::Mcap(_));
+    let external = cfg.camera.pose == hde_config::CameraPose::External;
+    let poses = (cfg.camera.pose == hde_config::CameraPose::Static || (replay && external))
         .then(|| ipc::output::<CameraPose, ()>(&ctx.node, &n.camera_pose(), &open::CAMERA_POSE))
+        .transpose()?;
+    // A recording replayed without the detector: its own boxes.
+    let boxes = (replay && !cfg.detect_enabled())
+        .then(|| ipc::output::<Detections, ()>(&ctx.node, &n.detections(), &open::DETECTIONS))
         .transpose()?;
     let mut stats = StatsReporter::new(&ctx.node, n, Stage::Capture)?;
     let ws = waitset()?;
@@ -382,6 +390,7 @@ fn run_real(cfg: &Config, uri: &SourceUri, epoch_ns: Option<u64>) -> Result<Stag
     let out = Publisher {
         frames: &frames,
         poses: poses.as_ref(),
+        boxes: boxes.as_ref(),
         camera: &cfg.camera,
         source_id: cfg.source.source_id,
         frames_name: n.frames(),
@@ -448,6 +457,7 @@ struct OwnedFrame {
     height: u32,
     stride: usize,
     data: Vec<u8>,
+    recorded: Option<source::Recorded>,
 }
 
 impl From<RawFrame<'_>> for OwnedFrame {
@@ -457,6 +467,7 @@ impl From<RawFrame<'_>> for OwnedFrame {
             height: f.height,
             stride: f.stride,
             data: f.data.to_vec(),
+            recorded: f.recorded.copied(),
         }
     }
 }
@@ -468,6 +479,7 @@ impl OwnedFrame {
             height: self.height,
             stride: self.stride,
             data: &self.data,
+            recorded: self.recorded.as_ref(),
         }
     }
 }
@@ -516,6 +528,8 @@ impl FrameSize {
 struct Publisher<'a> {
     frames: &'a ipc::Output<[u8], FrameHeader>,
     poses: Option<&'a ipc::Output<CameraPose, ()>>,
+    /// A replayed recording's boxes (`mcap:` with detect off).
+    boxes: Option<&'a ipc::Output<Detections, ()>>,
     camera: &'a hde_config::Camera,
     source_id: u32,
     frames_name: String,
@@ -540,24 +554,36 @@ impl Publisher<'_> {
             .loan_slice_uninit(len)
             .map_err(|e| publish_err(&self.frames_name, e))?;
         let mut sample = sample.write_from_slice(&f.data[..len]);
+        let rec = f.recorded;
         let mut meta = FrameMeta {
             seq,
-            capture_ns: t0,
+            capture_ns: rec.and_then(|r| r.capture_ns).unwrap_or(t0),
             source_id: self.source_id,
             ..Default::default()
         };
         if let Some(poses) = self.poses {
-            let (intrinsics, rotation, translation) = self.camera.static_pose(f.width, f.height);
-            poses
-                .publisher
-                .send_copy(CameraPose {
-                    meta,
-                    intrinsics,
-                    rotation,
-                    translation,
-                })
-                .map_err(|e| publish_err(&self.pose_name, e))?;
-            poses.notify();
+            // A recording's own camera pose, else `[camera]`'s (static).
+            let pose = match rec.and_then(|r| r.camera) {
+                Some(p) => Some(CameraPose { meta, ..p }),
+                None if self.camera.pose != hde_config::CameraPose::Static => None,
+                None => {
+                    let (intrinsics, rotation, translation) =
+                        self.camera.static_pose(f.width, f.height);
+                    Some(CameraPose {
+                        meta,
+                        intrinsics,
+                        rotation,
+                        translation,
+                    })
+                }
+            };
+            if let Some(pose) = pose {
+                poses
+                    .publisher
+                    .send_copy(pose)
+                    .map_err(|e| publish_err(&self.pose_name, e))?;
+                poses.notify();
+            }
         }
         meta.stamp(Stage::Capture);
         *sample.user_header_mut() = FrameHeader {
@@ -571,10 +597,18 @@ impl Publisher<'_> {
             .send()
             .map_err(|e| publish_err(&self.frames_name, e))?;
         self.frames.notify();
+        if let Some(boxes) = self.boxes {
+            let d = rec.and_then(|r| r.detections).unwrap_or_default();
+            boxes
+                .publisher
+                .send_copy(Detections { meta, ..d })
+                .map_err(|e| publish_err("detections", e))?;
+            boxes.notify();
+        }
         stats.stats.published += 1;
         stats.stats.last_seq = seq;
         let done = monotonic_ns();
-        stats.record(done - t0, done - t0);
+        stats.record(done - t0, done.saturating_sub(meta.capture_ns));
         Ok(())
     }
 }
