@@ -3,7 +3,8 @@
 //! crate (schemas, channel counts, one decoded message of each channel);
 //! an existing file refused before any stage starts; the size limit and a
 //! full disk stop the recording, not the run; a raw recording replayed
-//! gives the recorded poses bit for bit.
+//! gives the recorded poses bit for bit; a viewer that subscribes and
+//! stops reading leaves the pipeline's counts as they are without one.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -450,6 +451,107 @@ fn a_raw_recording_replays_to_the_recorded_poses_bit_for_bit() {
     let (s4, _) = ok(&run(&inst, &["--source", &jpeg_src]));
     assert_eq!(s4["frames"], 45, "{s4}");
     let _ = std::fs::remove_dir_all(&dir);
+    inst.assert_clean_within(Duration::from_secs(2));
+}
+
+/// A port nobody listens on now.
+fn free_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port()
+}
+
+/// Connects to the live view, subscribes to `/hde/image` and returns the
+/// socket, which the caller then never reads.
+fn subscribe_and_stall(
+    port: u16,
+) -> tungstenite::WebSocket<tungstenite::stream::MaybeTlsStream<std::net::TcpStream>> {
+    use tungstenite::client::IntoClientRequest;
+    let mut req = format!("ws://127.0.0.1:{port}")
+        .into_client_request()
+        .unwrap();
+    req.headers_mut()
+        .insert("Sec-WebSocket-Protocol", "foxglove.sdk.v1".parse().unwrap());
+    let t0 = std::time::Instant::now();
+    let (mut ws, _) = loop {
+        match tungstenite::connect(req.clone()) {
+            Ok(c) => break c,
+            Err(e) if t0.elapsed() < Duration::from_secs(20) => {
+                let _ = e;
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            Err(e) => panic!("cannot connect to the live view: {e}"),
+        }
+    };
+    // Read the advertisements until the image channel is seen.
+    loop {
+        let msg = ws.read().unwrap();
+        let tungstenite::Message::Text(t) = msg else {
+            continue;
+        };
+        let v: serde_json::Value = serde_json::from_str(&t).unwrap();
+        if v["op"] != "advertise" {
+            continue;
+        }
+        let image = v["channels"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|c| c["topic"] == "/hde/image");
+        if let Some(c) = image {
+            let sub = serde_json::json!({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": c["id"]}]});
+            ws.send(tungstenite::Message::Text(sub.to_string().into()))
+                .unwrap();
+            return ws;
+        }
+    }
+}
+
+#[test]
+fn a_viewer_that_stops_reading_costs_the_pipeline_nothing() {
+    let _one = serial();
+    let inst = Instance::new("mcapview", "");
+    let frames = "150";
+    // Without a viewer.
+    let (base, _) = ok(&run(&inst, &["--frames", frames]));
+    // With one that subscribes to raw frames and never reads them.
+    let port = free_port();
+    let addr = format!("127.0.0.1:{port}");
+    let child = inst
+        .hde(&[
+            "run",
+            "--quiet",
+            "--frames",
+            frames,
+            "--foxglove",
+            &addr,
+            "--record-images",
+            "raw",
+            "--record-image-hz",
+            "0",
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let stalled = subscribe_and_stall(port);
+    let out = child.wait_with_output().unwrap();
+    let (viewed, log) = ok(&out);
+    drop(stalled);
+    let rec = recorder_summary(&log);
+    assert!(
+        rec["sent_live"]["/hde/image"].as_u64().unwrap() > 10,
+        "the viewer was sent frames: {rec}"
+    );
+    for k in ["frames", "poses", "dropped", "restarts"] {
+        assert_eq!(
+            viewed[k], base[k],
+            "{k}: with a stalled viewer {viewed}, without {base}"
+        );
+    }
+    assert_eq!(viewed["poses"], 150, "{viewed}");
     inst.assert_clean_within(Duration::from_secs(2));
 }
 
