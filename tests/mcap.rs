@@ -556,7 +556,7 @@ fn a_viewer_that_stops_reading_costs_the_pipeline_nothing() {
 }
 
 #[test]
-fn a_vtest_run_is_recorded_with_its_detections() {
+fn a_vtest_run_is_recorded_with_its_detections_and_replays_with_detect_on() {
     let _one = serial();
     let video = repo_root().join(".deps/media/vtest.avi");
     assert!(
@@ -567,28 +567,57 @@ fn a_vtest_run_is_recorded_with_its_detections() {
     let cfg = std::fs::read_to_string(repo_root().join("deploy/vtest.toml")).unwrap();
     let inst = Instance::new("mcapvtest", &cfg);
     let dir = temp("vtest");
-    let file = dir.join("vtest.mcap");
+    let (file, again) = (dir.join("vtest.mcap"), dir.join("replay.mcap"));
     // vtest.avi frames 350-794 are reserved: 40 of frames 0-349 only.
     let (s, log) = ok(&run(
         &inst,
-        &["--frames", "40", "--record", file.to_str().unwrap()],
+        &[
+            "--frames",
+            "40",
+            "--record",
+            file.to_str().unwrap(),
+            "--record-images",
+            "raw",
+            "--record-image-hz",
+            "0",
+        ],
     ));
     assert_eq!(s["frames"], 40, "{s}");
     let r = Recording::read(&file);
-    check_channels(&r, false);
+    check_channels(&r, true);
     let rec = recorder_summary(&log);
-    assert!(r.count("/hde/detections") + rec["dropped_behind"].as_u64().unwrap() as usize >= 40);
-    let most = r
-        .json("/hde/detections")
-        .iter()
-        .map(|d| d["boxes"].as_array().unwrap().len())
-        .max()
-        .unwrap();
-    assert!(most >= 2, "several people are detected: {most}");
+    let dropped = rec["dropped_behind"].as_u64().unwrap() as usize;
+    assert!(r.count("/hde/detections") + dropped >= 40, "{rec}");
+    let most = |r: &Recording| {
+        r.json("/hde/detections")
+            .iter()
+            .map(|d| d["boxes"].as_array().unwrap().len())
+            .max()
+            .unwrap_or(0)
+    };
+    assert!(most(&r) >= 2, "several people are detected: {}", most(&r));
     assert!(r
         .json("/hde/detections")
         .iter()
         .all(|d| d["seq"].as_u64().unwrap() < 350));
+    // The raw recording replays through the detector (detect is on).
+    let src = format!("mcap:{}", file.display());
+    let (s2, _) = ok(&run(
+        &inst,
+        &["--source", &src, "--record", again.to_str().unwrap()],
+    ));
+    assert_eq!(
+        s2["frames"].as_u64().unwrap() as usize,
+        r.count("/hde/image"),
+        "{s2}"
+    );
+    let r2 = Recording::read(&again);
+    assert!(
+        most(&r2) >= 2,
+        "the detector ran on the replay: {}",
+        most(&r2)
+    );
+    assert!(s2["poses"].as_u64().unwrap() >= 1, "{s2}");
     let _ = std::fs::remove_dir_all(&dir);
     inst.assert_clean_within(Duration::from_secs(2));
 }

@@ -227,6 +227,8 @@ pub struct McapSummary {
     pub sent_live: std::collections::BTreeMap<String, u64>,
     /// Bytes in the file.
     pub bytes: u64,
+    /// CPU time of the helper (both threads and the server), ms.
+    pub cpu_ms: u64,
     /// Why the recording stopped before the run ended.
     pub stopped: Option<StopKind>,
     /// The stop in words.
@@ -418,6 +420,18 @@ impl Writer {
     }
 }
 
+/// This process's user + system CPU time, ms.
+fn cpu_ms() -> u64 {
+    // SAFETY: getrusage writes one rusage struct, which we own.
+    let mut u: libc::rusage = unsafe { std::mem::zeroed() };
+    // SAFETY: `u` is a valid, writable rusage.
+    if unsafe { libc::getrusage(libc::RUSAGE_SELF, &mut u) } != 0 {
+        return 0;
+    }
+    let ms = |t: libc::timeval| t.tv_sec as u64 * 1000 + t.tv_usec as u64 / 1000;
+    ms(u.ru_utime) + ms(u.ru_stime)
+}
+
 fn lower_priority() {
     // SAFETY: setpriority only changes this process's nice value; it takes
     // plain integers and touches no memory of ours.
@@ -562,6 +576,7 @@ pub fn run(cfg: &Config, opts: &McapOptions) -> Result<McapSummary, McapError> {
         images_taken: images,
         dropped_behind: dropped,
         bytes: bytes.load(Ordering::Relaxed),
+        cpu_ms: cpu_ms(),
         ..Default::default()
     };
     if let Some(w) = &w {
