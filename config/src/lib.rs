@@ -30,6 +30,7 @@ mod error;
 mod mavlink;
 mod run;
 pub mod source;
+mod zenoh;
 
 pub use camera::{Camera, CameraPose};
 pub use detect::{Detect, DetectClass, DetectMode, DetectPrecision, Select};
@@ -37,6 +38,7 @@ pub use error::{ConfigError, Invalid};
 pub use mavlink::{MavPosition, MavTime, Mavlink, MAVLINK_SCHEMES};
 pub use run::{Crop, Instance, Model, Raycast, Supervisor};
 pub use source::{Source, SourceUri, Synthetic, SyntheticActor};
+pub use zenoh::{Zenoh, ZenohMode};
 
 use error::parse_error;
 
@@ -64,6 +66,8 @@ pub struct Config {
     pub raycast: Raycast,
     /// The supervisor.
     pub supervisor: Supervisor,
+    /// The actor's pose as a ROS 2 topic on Zenoh (`hde zenoh`).
+    pub zenoh: Zenoh,
 }
 
 impl Config {
@@ -113,7 +117,8 @@ impl Config {
         self.model.validate()?;
         self.crop.validate()?;
         self.raycast.validate()?;
-        self.supervisor.validate()
+        self.supervisor.validate()?;
+        self.zenoh.validate()
     }
 
     /// One publisher of `camera_pose`: the synthetic drone's own pose and
@@ -132,6 +137,12 @@ impl Config {
             ));
         }
         Ok(())
+    }
+
+    /// Whether `hde run` starts `hde zenoh`, the poses' bridge to ROS 2
+    /// (`zenoh.enabled`).
+    pub fn zenoh_enabled(&self) -> bool {
+        self.zenoh.enabled
     }
 
     /// Whether `hde run` starts `hde mavlink`, the flight controller's
@@ -224,7 +235,7 @@ mod tests {
         assert_eq!(
             message("\n[sauce]\n"),
             "t.toml:2:2: unknown key `sauce`; the top-level tables are `instance`, `source`, \
-             `synthetic`, `camera`, `mavlink`, `detect`, `model`, `crop`, `raycast`, `supervisor`"
+             `synthetic`, `camera`, `mavlink`, `detect`, `model`, `crop`, `raycast`, `supervisor`, `zenoh`"
         );
     }
 
