@@ -8,7 +8,7 @@ ORT_DIR    := .deps/onnxruntime
 ORT_LIB    := $(ORT_DIR)/libonnxruntime.so.1.31.1
 HDE        := target/release/hde
 
-.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall deb deb-amd64 deb-arm64 clean distclean python mavlink-sim label-page-test
+.PHONY: all setup build run test lint unit integration bench bench-quick chaos fuzz soak install uninstall deb deb-amd64 deb-arm64 clean distclean python mavlink-sim zenoh-peer label-page-test
 
 all: build
 
@@ -77,6 +77,18 @@ $(MAV_STAMP): tests/requirements-mavlink.txt
 
 mavlink-sim: $(MAV_STAMP)
 
+## zenoh-peer: the ROS 2 stand-in of tests/zenoh.rs (eclipse-zenoh, the Rust
+## crate's version, rosbags and xxhash, pinned from PyPI,
+## tests/requirements-zenoh.txt) in the venv .deps/zenoh-venv
+ZENOH_VENV  := .deps/zenoh-venv
+ZENOH_STAMP := $(ZENOH_VENV)/.hde-pins
+$(ZENOH_STAMP): tests/requirements-zenoh.txt
+	$(PYTHON) -m venv $(ZENOH_VENV)
+	$(ZENOH_VENV)/bin/pip install -q -r $<
+	cp $< $@
+
+zenoh-peer: $(ZENOH_STAMP)
+
 ## label-page-test: the labelling page (`hde-train label DIR --serve`) in a
 ## real browser: Debian's chromium and chromium-driver, selenium and pytest
 ## (pinned, train/tests/label_page/requirements.txt) in .deps/page-venv
@@ -97,7 +109,7 @@ label-page-test: build $(BROWSER_STAMP) $(PAGE_STAMP)
 ## test: formatting, lints and the whole test suite (Rust, then the Python
 ## package's pytest against a running pipeline, then the labelling page in a
 ## browser)
-test: build lint python mavlink-sim $(BROWSER_STAMP) $(PAGE_STAMP)
+test: build lint python mavlink-sim zenoh-peer $(BROWSER_STAMP) $(PAGE_STAMP)
 	$(CARGO) test --release --workspace --no-fail-fast
 	$(PY_VENV)/bin/pytest -q client/python/tests
 	$(PAGE_VENV)/bin/pytest -q train/tests/label_page

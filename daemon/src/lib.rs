@@ -33,3 +33,4 @@ pub mod stages;
 pub mod status;
 pub mod summary;
 pub mod supervisor;
+pub mod zenoh_bridge;

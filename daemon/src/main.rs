@@ -51,6 +51,11 @@ enum Command {
     /// starts it when `[camera] pose = "mavlink"`; run it yourself beside
     /// a pipeline whose camera.pose is "external".
     Mavlink(MavlinkArgs),
+    /// Publish the actor's pose as a ROS 2 topic on Zenoh
+    /// (geometry_msgs/msg/PoseWithCovarianceStamped on rmw_zenoh's key, with
+    /// its liveliness tokens), at most `[zenoh] max_rate_hz`. `hde run`
+    /// starts it when `[zenoh] enabled`; run it yourself beside a pipeline.
+    Zenoh(ZenohArgs),
     /// The wire contract for programs in other languages: every service's
     /// name, payload type, attribute and queue sizes, and every payload's
     /// size, alignment and field offsets (docs/consumers.md).
@@ -189,6 +194,18 @@ struct ContractArgs {
 struct AnnotateArgs {
     /// Folder for `frame-<seq>.png`.
     dir: PathBuf,
+    #[command(flatten)]
+    instance: InstanceArgs,
+}
+
+#[derive(Args)]
+struct ZenohArgs {
+    /// Endpoints to listen on, replacing `[zenoh] listen` (e.g. tcp/127.0.0.1:7450).
+    #[arg(long)]
+    listen: Vec<String>,
+    /// Endpoints to connect to, replacing `[zenoh] connect` (e.g. tcp/192.0.2.1:7447).
+    #[arg(long)]
+    connect: Vec<String>,
     #[command(flatten)]
     instance: InstanceArgs,
 }
@@ -566,6 +583,19 @@ fn main() -> ExitCode {
                     cfg.validate("--url")?;
                 }
                 hde_daemon::bridge::run(&cfg).map_err(Into::into)
+            })
+        }
+        Command::Zenoh(a) => {
+            hde_daemon::signals::block_termination();
+            load_config(&a.instance).and_then(|mut cfg| {
+                if !a.listen.is_empty() {
+                    cfg.zenoh.listen = a.listen;
+                }
+                if !a.connect.is_empty() {
+                    cfg.zenoh.connect = a.connect;
+                }
+                cfg.validate("--listen/--connect")?;
+                hde_daemon::zenoh_bridge::run(&cfg).map_err(Into::into)
             })
         }
         Command::Record(a) => {

@@ -207,7 +207,7 @@ struct Supervisor<'a> {
     notifier: &'a Notifier,
     ports: &'a Ports,
     launcher: Launcher,
-    /// The helpers (`annotate`, `record`): started first, never restarted,
+    /// The helpers (`annotate`, `record`, `zenoh`): started first, never restarted,
     /// stopped last.
     helpers: Vec<(&'static str, Child)>,
     stages: Vec<StageProcess>,
@@ -282,6 +282,9 @@ impl<'a> Supervisor<'a> {
         }
         if let Some(r) = &self.opts.record {
             wanted.push(("record", "recorder", r.helper_args()));
+        }
+        if self.cfg().zenoh_enabled() {
+            wanted.push(("zenoh", "zenoh bridge", Vec::new()));
         }
         for (name, who, args) in wanted {
             let child = self.launcher.spawn_helper(name, &args)?;
