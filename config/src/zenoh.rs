@@ -40,8 +40,8 @@ pub struct Zenoh {
     pub topic: String,
     /// `header.frame_id` of every pose: the world frame hde's poses are in.
     pub frame_id: String,
-    /// At most this many poses per second go out: a pose sooner than
-    /// `1 / max_rate_hz` after the last one sent is skipped and counted.
+    /// At most this many poses per second go out, on average: a pose more
+    /// than one period ahead of the schedule is skipped and counted.
     pub max_rate_hz: f64,
 }
 

@@ -3,10 +3,11 @@
 /// At most one event per interval on average, by the generic cell rate
 /// algorithm: each event admitted books the next slot one interval after
 /// its own (or after the slot it was due, if it came early), and an event
-/// may come up to half an interval before its slot. So a source at the
-/// bound's own rate passes whole despite its jitter, a faster one is cut to
-/// the bound, and a stall never turns into a burst (after it the schedule
-/// restarts from the event, not from the missed slots).
+/// may come up to one interval before its slot. So a source at the bound's
+/// own rate passes whole despite its jitter (a late event and the on-time
+/// one after it both pass), a faster one is cut to the bound, and a stall
+/// never turns into a burst: after it the schedule restarts from the
+/// event, not from the missed slots, so at most two go out back to back.
 #[derive(Debug, Clone, Copy)]
 pub struct RateLimit {
     interval_ns: u64,
@@ -32,7 +33,7 @@ impl RateLimit {
     /// it books the next slot. In any window of `w` ns at most
     /// `w / interval + 2` events pass.
     pub fn admit(&mut self, now_ns: u64) -> bool {
-        let tolerance = self.interval_ns / 2;
+        let tolerance = self.interval_ns;
         match self.next_ns {
             Some(next) if now_ns.saturating_add(tolerance) < next => false,
             next => {

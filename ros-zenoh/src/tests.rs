@@ -232,22 +232,26 @@ fn rate_limit_bounds_without_bursts() {
     let ms = 1_000_000;
     let mut r = RateLimit::new(10.0);
     assert!(r.admit(0));
-    assert!(!r.admit(40 * ms), "more than half an interval early");
-    assert!(r.admit(100 * ms));
-    // After a stall, one goes out, not a catch-up burst.
+    assert!(r.admit(40 * ms), "one interval of tolerance");
+    assert!(!r.admit(60 * ms), "its slot is at 200 ms");
+    assert!(r.admit(200 * ms));
+    // After a stall, two go out back to back at most, not a catch-up burst.
     assert!(r.admit(1_000 * ms));
-    assert!(!r.admit(1_001 * ms));
-    // A source ten times too fast is cut to the bound (+1 for the
-    // tolerance at the window's start).
+    assert!(r.admit(1_001 * ms));
+    assert!(!r.admit(1_002 * ms));
+    // A source a hundred times too fast is cut to the bound (+2 at the
+    // window's start).
     let admitted = (0..1000u64)
         .filter(|i| r.admit(2_000 * ms + i * ms))
         .count();
-    assert!((10..=11).contains(&admitted), "{admitted}");
-    // A source at the bound's rate with +-20 % jitter passes whole.
-    let mut r = RateLimit::new(10.0);
-    let all = (0..100u64)
-        .all(|k| r.admit(10_000 * ms + k * 100 * ms + if k % 2 == 0 { 20 * ms } else { 0 }));
-    assert!(all);
+    assert!((10..=12).contains(&admitted), "{admitted}");
+    // A source at the bound's rate passes whole with 20 % jitter, and so
+    // does one whose every other event is 90 % of an interval late.
+    for late in [20, 90] {
+        let mut r = RateLimit::new(10.0);
+        let all = (0..100u64).all(|k| r.admit(k * 100 * ms + (k % 2) * late * ms));
+        assert!(all, "{late} ms late");
+    }
     let mut free = RateLimit::new(0.0);
     assert!((0..5).all(|_| free.admit(7)));
 }
