@@ -27,21 +27,12 @@ fn vtest_config() -> String {
 }
 
 fn temp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("hde-real-{tag}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    hde_integration_tests::scratch_dir("real", tag)
 }
 
-/// `hde run` to completion with stdout and stderr captured.
+/// `hde run --quiet ARGS` to completion, whatever its status.
 fn run(inst: &Instance, args: &[&str]) -> Output {
-    let mut all = vec!["run", "--quiet"];
-    all.extend_from_slice(args);
-    inst.hde(&all)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .output()
-        .expect("start hde run")
+    inst.run_output(args)
 }
 
 /// Width and height from a PNG's IHDR chunk.

@@ -42,6 +42,15 @@ pub fn hde() -> PathBuf {
 }
 
 /// The repository root.
+/// An empty scratch folder `hde-<kind>-<tag>-<pid>` in the temp dir (what
+/// was there from an earlier run removed).
+pub fn scratch_dir(kind: &str, tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("hde-{kind}-{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("create a scratch folder");
+    d
+}
+
 pub fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .parent()
@@ -133,17 +142,24 @@ impl Instance {
             .expect("run hde under unshare")
     }
 
-    /// Runs `hde run --frames N` to completion.
-    pub fn run_frames(&self, frames: u64, extra_args: &[&str]) -> (serde_json::Value, Output) {
-        let n = frames.to_string();
-        let mut args = vec!["run", "--quiet", "--frames", &n];
-        args.extend_from_slice(extra_args);
-        let out = self
-            .hde(&args)
+    /// Runs `hde run --quiet ARGS` to completion, stdout and stderr
+    /// captured, whatever its status.
+    pub fn run_output(&self, args: &[&str]) -> Output {
+        let mut all = vec!["run", "--quiet"];
+        all.extend_from_slice(args);
+        self.hde(&all)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .output()
-            .expect("start hde run");
+            .expect("start hde run")
+    }
+
+    /// Runs `hde run --frames N` to completion; it must succeed.
+    pub fn run_frames(&self, frames: u64, extra_args: &[&str]) -> (serde_json::Value, Output) {
+        let n = frames.to_string();
+        let mut args = vec!["--frames", n.as_str()];
+        args.extend_from_slice(extra_args);
+        let out = self.run_output(&args);
         assert!(
             out.status.success(),
             "hde run failed: {}\nstdout:\n{}\nstderr:\n{}",
