@@ -82,6 +82,58 @@ fn derr<E: std::fmt::Display>(e: E) -> AnnotateError {
     AnnotateError::Draw(e.to_string())
 }
 
+/// A heading arrow in image pixels ([`heading_arrow`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Arrow {
+    /// The foot point, where it starts.
+    pub foot: (f32, f32),
+    /// Its tip.
+    pub tip: (f32, f32),
+    /// The two ends of its head.
+    pub heads: [(f32, f32); 2],
+}
+
+/// The heading arrow of a pose in image pixels: from the foot point to the
+/// tip along θ_image (0 = image right, +π/2 = image up), 0.6 × the box's
+/// height long (25–120 px), and the two ends of its head, 12 px back at
+/// ±0.45 rad. `None` for a box that is not well formed.
+pub fn heading_arrow(p: &ActorPose) -> Option<Arrow> {
+    if !p.source_box.is_well_formed() {
+        return None;
+    }
+    let (fx, fy) = p.source_box.foot();
+    let len = (p.source_box.height() * 0.6).clamp(25.0, 120.0);
+    let tip = (
+        fx + len * p.theta_image.cos(),
+        fy - len * p.theta_image.sin(),
+    );
+    let head = |a: f32| {
+        let (hc, hs) = ((p.theta_image + a).cos(), (p.theta_image + a).sin());
+        (tip.0 - 12.0 * hc, tip.1 + 12.0 * hs)
+    };
+    Some(Arrow {
+        foot: (fx, fy),
+        tip,
+        heads: [head(0.45), head(-0.45)],
+    })
+}
+
+/// The line written beside a pose: its ground position, heading and
+/// confidence, or why it has none.
+pub fn pose_label(p: &ActorPose) -> String {
+    if p.status & pose_status::VALID != 0 {
+        format!(
+            "x {:.1} m  y {:.1} m  heading {:.0}°  conf {:.2}",
+            p.x,
+            p.y,
+            p.theta_world.to_degrees(),
+            p.confidence
+        )
+    } else {
+        format!("no ground pose (status {:#x})", p.status)
+    }
+}
+
 /// A colour per track id (0: grey).
 pub fn track_colour(id: u64) -> RGBColor {
     const PALETTE: [RGBColor; 8] = [
@@ -156,35 +208,20 @@ pub fn draw(
                 .map_err(derr)?;
         }
     }
-    if let Some(p) = pose.filter(|p| p.source_box.is_well_formed()) {
-        // θ_image at the foot point: 0 = image right, +π/2 = image up.
-        let (fx, fy) = p.source_box.foot();
-        let len = (p.source_box.height() * 0.6).clamp(25.0, 120.0);
-        let (c, s) = (p.theta_image.cos(), p.theta_image.sin());
-        let tip = (fx + len * c, fy - len * s);
-        let head = |a: f32| {
-            let (hc, hs) = ((p.theta_image + a).cos(), (p.theta_image + a).sin());
-            ((tip.0 - 12.0 * hc) as i32, (tip.1 + 12.0 * hs) as i32)
-        };
-        let t = (tip.0 as i32, tip.1 as i32);
+    if let Some((p, Arrow { foot, tip, heads })) = pose.and_then(|p| Some((p, heading_arrow(p)?))) {
+        let px = |q: (f32, f32)| (q.0 as i32, q.1 as i32);
+        let (f, t) = (px(foot), px(tip));
         let style = ACTOR.stroke_width(3);
-        root.draw(&PathElement::new(vec![(fx as i32, fy as i32), t], style))
+        root.draw(&PathElement::new(vec![f, t], style))
             .map_err(derr)?;
-        root.draw(&PathElement::new(vec![head(0.45), t, head(-0.45)], style))
+        root.draw(&PathElement::new(
+            vec![px(heads[0]), t, px(heads[1])],
+            style,
+        ))
+        .map_err(derr)?;
+        root.draw(&Circle::new(f, 4, ACTOR.filled()))
             .map_err(derr)?;
-        root.draw(&Circle::new((fx as i32, fy as i32), 4, ACTOR.filled()))
-            .map_err(derr)?;
-        let text = if p.status & pose_status::VALID != 0 {
-            format!(
-                "x {:.1} m  y {:.1} m  heading {:.0}°  conf {:.2}",
-                p.x,
-                p.y,
-                p.theta_world.to_degrees(),
-                p.confidence
-            )
-        } else {
-            format!("no ground pose (status {:#x})", p.status)
-        };
+        let text = pose_label(p);
         root.draw(&Rectangle::new(
             [(0, 0), (7 * text.len() as i32 + 10, 20)],
             BLACK.mix(0.6).filled(),

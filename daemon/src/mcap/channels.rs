@@ -441,16 +441,12 @@ pub fn pose(p: &ActorPose, ground_z: f64) -> Vec<Msg> {
     let (t, seq) = (p.meta.capture_ns, p.meta.seq);
     let valid = p.status & pose_status::VALID != 0;
     let mut out = Vec::with_capacity(3);
-    if p.source_box.is_well_formed() {
-        let (fx, fy) = p.source_box.foot();
-        let (fx, fy) = (f64::from(fx), f64::from(fy));
-        let len = f64::from((p.source_box.height() * 0.6).clamp(25.0, 120.0));
-        let th = f64::from(p.theta_image);
-        let tip = (fx + len * th.cos(), fy - len * th.sin());
-        let head = |a: f64| Point2 {
-            x: tip.0 - 12.0 * (th + a).cos(),
-            y: tip.1 + 12.0 * (th + a).sin(),
+    if let Some(crate::annotate::Arrow { foot, tip, heads }) = crate::annotate::heading_arrow(p) {
+        let pt = |q: (f32, f32)| Point2 {
+            x: f64::from(q.0),
+            y: f64::from(q.1),
         };
+        let (fx, fy) = (f64::from(foot.0), f64::from(foot.1));
         let yellow = colour(0, true);
         let line = |points: Vec<Point2>| PointsAnnotation {
             timestamp: Some(stamp(t)),
@@ -460,18 +456,8 @@ pub fn pose(p: &ActorPose, ground_z: f64) -> Vec<Msg> {
             thickness: 3.0,
             ..Default::default()
         };
-        let tip = Point2 { x: tip.0, y: tip.1 };
-        let text = if valid {
-            format!(
-                "x {:.1} m  y {:.1} m  heading {:.0}°  conf {:.2}",
-                p.x,
-                p.y,
-                p.theta_world.to_degrees(),
-                p.confidence
-            )
-        } else {
-            format!("no ground pose (status {:#x})", p.status)
-        };
+        let tip = pt(tip);
+        let text = crate::annotate::pose_label(p);
         let ann = ImageAnnotations {
             timestamp: Some(stamp(t)),
             circles: vec![foxglove::schemas::CircleAnnotation {
@@ -485,7 +471,7 @@ pub fn pose(p: &ActorPose, ground_z: f64) -> Vec<Msg> {
             }],
             points: vec![
                 line(vec![Point2 { x: fx, y: fy }, tip]),
-                line(vec![head(0.45), tip, head(-0.45)]),
+                line(vec![pt(heads[0]), tip, pt(heads[1])]),
             ],
             texts: vec![TextAnnotation {
                 timestamp: Some(stamp(t)),
