@@ -19,7 +19,6 @@ use hde_shm_types::{
     open, pose_status, ActorPose, FrameMeta, Heading, ServiceNames, Stage, StageStats,
 };
 use hde_vision::geometry::CameraModel;
-use iceoryx2::prelude::*;
 use nalgebra::{Matrix3, Rotation3, UnitQuaternion, Vector3};
 
 const FPS: f64 = 60.0;
@@ -152,34 +151,10 @@ fn flight_controller_poses_match_the_truth_and_go_stale_when_the_link_is_quiet()
     });
 
     let names = ServiceNames::new(&inst.prefix).unwrap();
-    let node = NodeBuilder::new()
-        .config(&inst.iox_config())
-        .create::<ipc::Service>()
-        .unwrap();
-    let stats = open::pubsub::<StageStats>(&node, &names.stats(), &open::STATS)
-        .unwrap()
-        .subscriber_builder()
-        .buffer_size(open::STATS.buffer)
-        .create()
-        .unwrap();
-    let poses_in = open::pubsub::<ActorPose>(&node, &names.actor_pose(), &open::ACTOR_POSE)
-        .unwrap()
-        .subscriber_builder()
-        .buffer_size(open::ACTOR_POSE.buffer)
-        .create()
-        .unwrap();
-    let mut run = inst
-        .hde(&["run", "--quiet", "--frames", &FRAMES.to_string()])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut err = run.stderr.take().unwrap();
-    let log = std::thread::spawn(move || {
-        let mut s = String::new();
-        err.read_to_string(&mut s).unwrap();
-        s
-    });
+    let node = inst.node();
+    let stats = Instance::subscribe::<StageStats>(&node, &names.stats(), &open::STATS);
+    let poses_in = Instance::subscribe::<ActorPose>(&node, &names.actor_pose(), &open::ACTOR_POSE);
+    let (mut run, log) = inst.spawn_run_logged(&["--frames", &FRAMES.to_string()]);
     let (mut poses, mut epoch) = (Vec::new(), None);
     let t0 = Instant::now();
     while run.try_wait().unwrap().is_none() && t0.elapsed() < Duration::from_secs(60) {

@@ -16,7 +16,6 @@ use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
 use hde_integration_tests::{repo_root, summary_of, wait_with_timeout, Instance};
 use hde_shm_types::{monotonic_ns, open, ActorPose, ServiceNames};
-use iceoryx2::prelude::*;
 
 const FRAMES: u64 = 90;
 const POSE_TYPE: &str = "geometry_msgs::msg::dds_::PoseWithCovarianceStamped_";
@@ -104,28 +103,9 @@ fn a_ros2_peer_on_zenoh_gets_the_pipelines_poses() {
     let mut peer = start_peer(port, &out);
 
     let names = ServiceNames::new(&inst.prefix).unwrap();
-    let node = NodeBuilder::new()
-        .config(&inst.iox_config())
-        .create::<ipc::Service>()
-        .unwrap();
-    let poses_in = open::pubsub::<ActorPose>(&node, &names.actor_pose(), &open::ACTOR_POSE)
-        .unwrap()
-        .subscriber_builder()
-        .buffer_size(open::ACTOR_POSE.buffer)
-        .create()
-        .unwrap();
-    let mut run = inst
-        .hde(&["run", "--quiet", "--frames", &FRAMES.to_string()])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut err = run.stderr.take().unwrap();
-    let log = std::thread::spawn(move || {
-        let mut s = String::new();
-        err.read_to_string(&mut s).unwrap();
-        s
-    });
+    let node = inst.node();
+    let poses_in = Instance::subscribe::<ActorPose>(&node, &names.actor_pose(), &open::ACTOR_POSE);
+    let (mut run, log) = inst.spawn_run_logged(&["--frames", &FRAMES.to_string()]);
     let mut poses: Vec<ActorPose> = Vec::new();
     let t0 = Instant::now();
     while run.try_wait().unwrap().is_none() && t0.elapsed() < Duration::from_secs(90) {

@@ -181,6 +181,53 @@ impl Instance {
             .expect("start hde run")
     }
 
+    /// Starts `hde run --quiet ARGS` with its stdout piped and its stderr
+    /// read to the end by a thread, whose result is the run's log.
+    pub fn spawn_run_logged(&self, args: &[&str]) -> (Child, std::thread::JoinHandle<String>) {
+        let mut all = vec!["run", "--quiet"];
+        all.extend_from_slice(args);
+        let mut run = self
+            .hde(&all)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("start hde run");
+        let mut err = run.stderr.take().expect("piped stderr");
+        let log = std::thread::spawn(move || {
+            let mut s = String::new();
+            std::io::Read::read_to_string(&mut err, &mut s).expect("read hde's stderr");
+            s
+        });
+        (run, log)
+    }
+
+    /// An iceoryx2 node in this instance's domain, for reading the
+    /// pipeline's services beside it.
+    pub fn node(&self) -> Node<ipc::Service> {
+        NodeBuilder::new()
+            .config(&self.iox_config())
+            .create::<ipc::Service>()
+            .expect("iceoryx2 node")
+    }
+
+    /// A subscriber to one of the pipeline's pub-sub services, opened with
+    /// the service's own settings and buffer.
+    pub fn subscribe<P>(
+        node: &Node<ipc::Service>,
+        name: &str,
+        spec: &open::ServiceSpec,
+    ) -> iceoryx2::port::subscriber::Subscriber<ipc::Service, P, ()>
+    where
+        P: std::fmt::Debug + ZeroCopySend + 'static,
+    {
+        open::pubsub::<P>(node, name, spec)
+            .expect("open the service")
+            .subscriber_builder()
+            .buffer_size(spec.buffer)
+            .create()
+            .expect("subscriber")
+    }
+
     /// A planner's pose subscriber on this instance (stale after 200 ms).
     pub fn client(&self) -> hde_client::PoseSubscriber {
         self.client_builder().create().expect("pose client")
