@@ -96,9 +96,9 @@ struct SplitArgs {
     #[arg(long, default_value_t = 0)]
     offset: u32,
     /// Labels found wrong by eye (a CSV with a `file` column, e.g.
-    /// file,reason): cleared on both sides.
+    /// file,reason): cleared on both sides; repeat it for several lists.
     #[arg(long, value_name = "FILE")]
-    reject: Option<PathBuf>,
+    reject: Vec<PathBuf>,
     /// Output folder of the training side.
     #[arg(long)]
     train: PathBuf,
@@ -268,10 +268,10 @@ fn split(a: SplitArgs) -> Result<()> {
             a.every
         );
     }
-    let rejected = match &a.reject {
-        Some(p) => read_rejected(p)?,
-        None => Default::default(),
-    };
+    let mut rejected = std::collections::BTreeMap::new();
+    for p in &a.reject {
+        rejected.extend(read_rejected(p)?);
+    }
     let rule = SplitRule {
         every: a.every,
         offset: a.offset,
