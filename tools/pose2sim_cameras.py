@@ -21,8 +21,9 @@ What the file holds, per camera (read with the checks below, not assumed):
   in the image, so OpenCV's camera axes (x right, y down, z forward) are
   row 1, -row 2 and -row 3. The check: with that reading every camera's
   optical axis points down and passes within a metre of the world origin,
-  and the origin projects into the frame where the mat's centre is; the
-  columns' reading points cameras away from the mat.
+  and the origin projects into the frame where the mat's centre is; read as
+  columns, the horizontal viewing directions miss the origin by 52-129
+  degrees (3-14 as rows).
 
 hde's convention (config/src/camera.rs, Camera::static_pose): forward =
 (cos p cos y, cos p sin y, -sin p); right0 = (sin y, -cos y, 0); down0 =
