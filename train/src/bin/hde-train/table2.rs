@@ -22,7 +22,7 @@ pub(crate) struct RealTableArgs {
     #[arg(
         long,
         value_delimiter = ',',
-        default_value = "runs/real/ms-train,runs/real/s2d-train"
+        default_value = "runs/real/ms-train-checked,runs/real/s2d-train"
     )]
     real: Vec<PathBuf>,
     /// Weights of the synthetic then the real folders (as `train --mix`).
