@@ -28,13 +28,7 @@ import statistics
 import sys
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from pose2sim_cameras import dot, read_qca  # noqa: E402
-
-
-def pixel(c, p):
-    d = [a - b for a, b in zip(p, c["centre"])]
-    x, y, z = dot(d, c["right"]), dot(d, c["down"]), dot(d, c["fwd"])
-    return c["fx"] * x / z + c["cx"], c["fy"] * y / z + c["cy"]
+from pose2sim_cameras import read_qca  # noqa: E402
 
 
 def floor_point(c, u, v):
@@ -46,19 +40,17 @@ def floor_point(c, u, v):
     return [a + t * b for a, b in zip(c["centre"], d)]
 
 
-def world_heading(c, g, theta):
-    """The psi (degrees) whose ground direction at g looks like theta."""
-    u0, v0 = pixel(c, g)
-    best = None
-    for k in range(720):
-        psi = k * 0.5
-        e = [g[0] + 0.05 * math.cos(math.radians(psi)), g[1] + 0.05 * math.sin(math.radians(psi)), 0.0]
-        u, v = pixel(c, e)
-        t = math.degrees(math.atan2(-(v - v0), u - u0))
-        err = abs((t - theta + 180) % 360 - 180)
-        if best is None or err < best[0]:
-            best = (err, psi)
-    return best[1]
+def world_heading(c, u, v, g, theta):
+    """The psi (degrees) of the ground direction at g = floor_point(c, u, v)
+    whose image at (u, v) has the angle theta. The floor's image is a
+    homography of it, so the image line through (u, v) at theta is the
+    image of one floor line: the one through g and the floor point of any
+    other pixel on it."""
+    t = math.radians(theta)
+    h = floor_point(c, u + 10.0 * math.cos(t), v - 10.0 * math.sin(t))
+    if h is None:
+        return None
+    return math.degrees(math.atan2(h[1] - g[1], h[0] - g[0])) % 360.0
 
 
 def load(prefix, cams):
@@ -69,12 +61,13 @@ def load(prefix, cams):
         for r in csv.DictReader(open(os.path.join(d, "tracks.csv"))):
             if r["file"] not in labels:
                 continue
-            u = 0.5 * (float(r["box_x0"]) + float(r["box_x1"]))
-            g = floor_point(c, u, float(r["box_y1"]))
-            if g is None:
-                continue
+            u, v = 0.5 * (float(r["box_x0"]) + float(r["box_x1"])), float(r["box_y1"])
+            g = floor_point(c, u, v)
             theta = math.degrees(float(labels[r["file"]]["theta_image"]))
-            out.setdefault(int(r["frame"]), []).append((c["name"], r["file"], g, world_heading(c, g, theta)))
+            psi = None if g is None else world_heading(c, u, v, g, theta)
+            if psi is None:
+                continue
+            out.setdefault(int(r["frame"]), []).append((c["name"], r["file"], g, psi))
     return out
 
 
