@@ -13,7 +13,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use hde_integration_tests::{repo_root, wait_with_timeout, Instance};
+use hde_integration_tests::{repo_root, subscribe, wait_with_timeout, Instance};
 use hde_scene::Scene;
 use hde_shm_types::{
     open, pose_status, ActorPose, FrameMeta, Heading, ServiceNames, Stage, StageStats,
@@ -152,8 +152,8 @@ fn flight_controller_poses_match_the_truth_and_go_stale_when_the_link_is_quiet()
 
     let names = ServiceNames::new(&inst.prefix).unwrap();
     let node = inst.node();
-    let stats = Instance::subscribe::<StageStats>(&node, &names.stats(), &open::STATS);
-    let poses_in = Instance::subscribe::<ActorPose>(&node, &names.actor_pose(), &open::ACTOR_POSE);
+    let stats = subscribe::<StageStats>(&node, &names.stats(), &open::STATS);
+    let poses_in = subscribe::<ActorPose>(&node, &names.actor_pose(), &open::ACTOR_POSE);
     let (mut run, log) = inst.spawn_run_logged(&["--frames", &FRAMES.to_string()]);
     let (mut poses, mut epoch) = (Vec::new(), None);
     let t0 = Instant::now();

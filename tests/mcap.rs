@@ -30,11 +30,6 @@ fn temp(tag: &str) -> PathBuf {
     hde_integration_tests::scratch_dir("mcap", tag)
 }
 
-/// `hde run --quiet ARGS` to completion, whatever its status.
-fn run(inst: &Instance, args: &[&str]) -> Output {
-    inst.run_output(args)
-}
-
 fn ok(out: &Output) -> (serde_json::Value, String) {
     let log = String::from_utf8_lossy(&out.stderr).into_owned();
     assert!(out.status.success(), "{}\n{log}", out.status);
@@ -188,10 +183,7 @@ fn a_synthetic_run_is_recorded_in_foxglove_schemas_and_reads_back() {
     let inst = Instance::new("mcapsyn", "");
     let dir = temp("syn");
     let file = dir.join("run.mcap");
-    let (s, log) = ok(&run(
-        &inst,
-        &["--frames", "90", "--record", file.to_str().unwrap()],
-    ));
+    let (s, log) = ok(&inst.run_output(&["--frames", "90", "--record", file.to_str().unwrap()]));
     let rec = recorder_summary(&log);
     let r = Recording::read(&file);
     check_channels(&r, false);
@@ -240,10 +232,7 @@ fn an_existing_file_is_refused_before_any_stage_starts() {
     let dir = temp("exist");
     let file = dir.join("run.mcap");
     std::fs::write(&file, b"an earlier recording").unwrap();
-    let out = run(
-        &inst,
-        &["--frames", "30", "--record", file.to_str().unwrap()],
-    );
+    let out = inst.run_output(&["--frames", "30", "--record", file.to_str().unwrap()]);
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
@@ -253,7 +242,7 @@ fn an_existing_file_is_refused_before_any_stage_starts() {
     assert!(!log.contains("stage running"), "{log}");
     assert_eq!(std::fs::read(&file).unwrap(), b"an earlier recording");
     // A non-loopback live view needs asking for.
-    let out = run(&inst, &["--frames", "30", "--foxglove", "0.0.0.0:8765"]);
+    let out = inst.run_output(&["--frames", "30", "--foxglove", "0.0.0.0:8765"]);
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(
         !out.status.success() && log.contains("--foxglove-any-address"),
@@ -269,21 +258,18 @@ fn the_size_limit_closes_a_readable_recording_and_the_run_goes_on() {
     let inst = Instance::new("mcapsize", "");
     let dir = temp("size");
     let file = dir.join("run.mcap");
-    let (s, log) = ok(&run(
-        &inst,
-        &[
-            "--frames",
-            "60",
-            "--record",
-            file.to_str().unwrap(),
-            "--record-images",
-            "raw",
-            "--record-image-hz",
-            "0",
-            "--record-max-mb",
-            "3",
-        ],
-    ));
+    let (s, log) = ok(&inst.run_output(&[
+        "--frames",
+        "60",
+        "--record",
+        file.to_str().unwrap(),
+        "--record-images",
+        "raw",
+        "--record-image-hz",
+        "0",
+        "--record-max-mb",
+        "3",
+    ]));
     assert_eq!(
         (s["frames"].as_u64(), s["poses"].as_u64()),
         (Some(60), Some(60)),
@@ -393,11 +379,11 @@ fn a_raw_recording_replays_to_the_recorded_poses_bit_for_bit() {
         a.to_str().unwrap(),
     ];
     args.extend(raw);
-    let (s1, log1) = ok(&run(&inst, &args));
+    let (s1, log1) = ok(&inst.run_output(&args));
     let src = format!("mcap:{}", a.display());
     let mut args = vec!["--source", &src, "--record", b.to_str().unwrap()];
     args.extend(raw);
-    let (s2, log2) = ok(&run(&inst, &args));
+    let (s2, log2) = ok(&inst.run_output(&args));
     let (ra, rb) = (Recording::read(&a), Recording::read(&b));
     assert_eq!(s2["frames"], 45, "every recorded frame replayed: {s2}");
     let (pa, pb) = (pose_bits(&ra), pose_bits(&rb));
@@ -437,10 +423,10 @@ fn a_raw_recording_replays_to_the_recorded_poses_bit_for_bit() {
     // recorded ones, not equal.
     let mut args = vec!["--source", &src, "--record", c.to_str().unwrap()];
     args.extend(["--record-image-hz", "0"]);
-    let (s3, _) = ok(&run(&inst, &args));
+    let (s3, _) = ok(&inst.run_output(&args));
     assert_eq!(s3["poses"], 45, "{s3}");
     let jpeg_src = format!("mcap:{}", c.display());
-    let (s4, _) = ok(&run(&inst, &["--source", &jpeg_src]));
+    let (s4, _) = ok(&inst.run_output(&["--source", &jpeg_src]));
     assert_eq!(s4["frames"], 45, "{s4}");
     let _ = std::fs::remove_dir_all(&dir);
     inst.assert_clean_within(Duration::from_secs(2));
@@ -507,7 +493,7 @@ fn a_viewer_that_stops_reading_costs_the_pipeline_nothing() {
     let inst = Instance::new("mcapview", "");
     let frames = "150";
     // Without a viewer.
-    let (base, _) = ok(&run(&inst, &["--frames", frames]));
+    let (base, _) = ok(&inst.run_output(&["--frames", frames]));
     // With one that subscribes to raw frames and never reads them.
     let port = free_port();
     let addr = format!("127.0.0.1:{port}");
@@ -561,19 +547,16 @@ fn a_vtest_run_is_recorded_with_its_detections_and_replays_with_detect_on() {
     let dir = temp("vtest");
     let (file, again) = (dir.join("vtest.mcap"), dir.join("replay.mcap"));
     // vtest.avi frames 350-794 are reserved: 40 of frames 0-349 only.
-    let (s, log) = ok(&run(
-        &inst,
-        &[
-            "--frames",
-            "40",
-            "--record",
-            file.to_str().unwrap(),
-            "--record-images",
-            "raw",
-            "--record-image-hz",
-            "0",
-        ],
-    ));
+    let (s, log) = ok(&inst.run_output(&[
+        "--frames",
+        "40",
+        "--record",
+        file.to_str().unwrap(),
+        "--record-images",
+        "raw",
+        "--record-image-hz",
+        "0",
+    ]));
     assert_eq!(s["frames"], 40, "{s}");
     let r = Recording::read(&file);
     check_channels(&r, true);
@@ -594,10 +577,7 @@ fn a_vtest_run_is_recorded_with_its_detections_and_replays_with_detect_on() {
         .all(|d| d["seq"].as_u64().unwrap() < 350));
     // The raw recording replays through the detector (detect is on).
     let src = format!("mcap:{}", file.display());
-    let (s2, _) = ok(&run(
-        &inst,
-        &["--source", &src, "--record", again.to_str().unwrap()],
-    ));
+    let (s2, _) = ok(&inst.run_output(&["--source", &src, "--record", again.to_str().unwrap()]));
     assert_eq!(
         s2["frames"].as_u64().unwrap() as usize,
         r.count("/hde/image"),

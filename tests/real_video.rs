@@ -6,10 +6,10 @@
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
-use std::process::{Output, Stdio};
+use std::process::Stdio;
 use std::time::{Duration, Instant};
 
-use hde_integration_tests::{repo_root, summary_of, wait_with_timeout, Instance};
+use hde_integration_tests::{repo_root, subscribe, summary_of, wait_with_timeout, Instance};
 
 fn vtest() -> PathBuf {
     let p = repo_root().join(".deps/media/vtest.avi");
@@ -28,11 +28,6 @@ fn vtest_config() -> String {
 
 fn temp(tag: &str) -> PathBuf {
     hde_integration_tests::scratch_dir("real", tag)
-}
-
-/// `hde run --quiet ARGS` to completion, whatever its status.
-fn run(inst: &Instance, args: &[&str]) -> Output {
-    inst.run_output(args)
 }
 
 /// Width and height from a PNG's IHDR chunk.
@@ -123,10 +118,7 @@ fn a_short_real_clip_gives_plausible_poses_through_every_stage_process() {
 #[test]
 fn a_missing_video_file_ends_the_run_with_a_message_naming_it() {
     let inst = Instance::new("nofile", "");
-    let out = run(
-        &inst,
-        &["--source", "file:no/such/clip.avi", "--frames", "10"],
-    );
+    let out = inst.run_output(&["--source", "file:no/such/clip.avi", "--frames", "10"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{err}");
     assert!(err.contains("cannot read no/such/clip.avi"), "{err}");
@@ -143,15 +135,12 @@ fn a_video_file_that_breaks_after_the_start_ends_the_run_with_an_error() {
     let path = dir.join("clip.avi");
     std::fs::write(&path, b"RIFF but not really a video ".repeat(1000)).unwrap();
     let inst = Instance::new("notvideo", "[detect]\nmode = \"off\"\n");
-    let out = run(
-        &inst,
-        &[
-            "--source",
-            &format!("file:{}", path.display()),
-            "--frames",
-            "10",
-        ],
-    );
+    let out = inst.run_output(&[
+        "--source",
+        &format!("file:{}", path.display()),
+        "--frames",
+        "10",
+    ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{err}");
     assert!(err.contains("cannot be opened"), "{err}");
@@ -163,15 +152,12 @@ fn a_video_file_that_breaks_after_the_start_ends_the_run_with_an_error() {
 #[test]
 fn a_bad_pipeline_string_ends_the_run_with_gstreamers_reason() {
     let inst = Instance::new("badgst", "[detect]\nmode = \"off\"\n");
-    let out = run(
-        &inst,
-        &[
-            "--source",
-            "gst:nosuchelement42 ! fakesink",
-            "--frames",
-            "10",
-        ],
-    );
+    let out = inst.run_output(&[
+        "--source",
+        "gst:nosuchelement42 ! fakesink",
+        "--frames",
+        "10",
+    ]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success(), "{err}");
     assert!(err.contains("nosuchelement42"), "{err}");
@@ -186,7 +172,7 @@ fn a_frame_size_change_mid_stream_reaches_every_stage_without_loss() {
     let inst = Instance::new("caps", "[detect]\nmode = \"on\"\n");
     let src = "gst:videotestsrc num-buffers=15 pattern=ball ! video/x-raw,width=640,height=480,framerate=10/1 ! c. \
                videotestsrc num-buffers=15 pattern=ball ! video/x-raw,width=320,height=240,framerate=10/1 ! concat name=c";
-    let out = run(&inst, &["--source", src]);
+    let out = inst.run_output(&["--source", src]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     let s = summary_of(&out);
@@ -208,7 +194,7 @@ fn a_stalling_source_is_reported_and_the_run_goes_on() {
     );
     // A live source at one frame per second: each gap is a stall.
     let src = "gst:videotestsrc is-live=true ! video/x-raw,width=64,height=48,framerate=1/1";
-    let out = run(&inst, &["--source", src, "--frames", "3"]);
+    let out = inst.run_output(&["--source", src, "--frames", "3"]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     assert_eq!(summary_of(&out)["frames"], 3);
@@ -237,7 +223,7 @@ fn a_video_corrupt_in_the_middle_loses_only_the_corrupt_frames() {
         "[source]\nrealtime = false\n[detect]\nmode = \"off\"\n",
     );
     let uri = format!("file:{}", path.display());
-    let out = run(&inst, &["--source", &uri]);
+    let out = inst.run_output(&["--source", &uri]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     let s = summary_of(&out);
@@ -284,7 +270,7 @@ fn an_external_trackers_boxes_drive_the_pipeline_without_the_detector() {
     while !has_detections() && t0.elapsed() < Duration::from_secs(10) {
         std::thread::sleep(Duration::from_millis(20));
     }
-    let out = run(&inst, &["--source", src]);
+    let out = inst.run_output(&["--source", src]);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{err}");
     let s = summary_of(&out);
@@ -308,8 +294,8 @@ fn a_camera_faster_than_the_detector_still_gets_boxes_on_every_frame() {
     let inst = Instance::new("fast", &vtest_config());
     let names = ServiceNames::new(&inst.prefix).unwrap();
     let node = inst.node();
-    let dets = Instance::subscribe::<Detections>(&node, &names.detections(), &open::DETECTIONS);
-    let stats = Instance::subscribe::<StageStats>(&node, &names.stats(), &open::STATS);
+    let dets = subscribe::<Detections>(&node, &names.detections(), &open::DETECTIONS);
+    let stats = subscribe::<StageStats>(&node, &names.stats(), &open::STATS);
     let src = format!(
         "gst:filesrc location={} ! decodebin ! videorate ! video/x-raw,framerate=60/1",
         vtest().display()
@@ -420,17 +406,14 @@ fn the_documented_vtest_recording_holds_no_reserved_frame() {
     );
     let inst = Instance::new("vtestrec", &vtest_config());
     let dir = temp("vtest-tracks");
-    let out = run(
-        &inst,
-        &[
-            "--frames",
-            "350",
-            "--record-tracks",
-            dir.to_str().unwrap(),
-            "--record-actors",
-            "all",
-        ],
-    );
+    let out = inst.run_output(&[
+        "--frames",
+        "350",
+        "--record-tracks",
+        dir.to_str().unwrap(),
+        "--record-actors",
+        "all",
+    ]);
     let log = String::from_utf8_lossy(&out.stderr);
     assert!(out.status.success(), "{}\n{log}", out.status);
     let s = summary_of(&out);

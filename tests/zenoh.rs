@@ -14,7 +14,7 @@ use std::path::PathBuf;
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use hde_integration_tests::{repo_root, summary_of, wait_with_timeout, Instance};
+use hde_integration_tests::{repo_root, subscribe, summary_of, wait_with_timeout, Instance};
 use hde_shm_types::{monotonic_ns, open, ActorPose, ServiceNames};
 
 const FRAMES: u64 = 90;
@@ -104,7 +104,7 @@ fn a_ros2_peer_on_zenoh_gets_the_pipelines_poses() {
 
     let names = ServiceNames::new(&inst.prefix).unwrap();
     let node = inst.node();
-    let poses_in = Instance::subscribe::<ActorPose>(&node, &names.actor_pose(), &open::ACTOR_POSE);
+    let poses_in = subscribe::<ActorPose>(&node, &names.actor_pose(), &open::ACTOR_POSE);
     let (mut run, log) = inst.spawn_run_logged(&["--frames", &FRAMES.to_string()]);
     let mut poses: Vec<ActorPose> = Vec::new();
     let t0 = Instant::now();

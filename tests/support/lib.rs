@@ -41,7 +41,6 @@ pub fn hde() -> PathBuf {
     binary("hde")
 }
 
-/// The repository root.
 /// An empty scratch folder `hde-<kind>-<tag>-<pid>` in the temp dir (what
 /// was there from an earlier run removed).
 pub fn scratch_dir(kind: &str, tag: &str) -> PathBuf {
@@ -51,6 +50,7 @@ pub fn scratch_dir(kind: &str, tag: &str) -> PathBuf {
     d
 }
 
+/// The repository root.
 pub fn repo_root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .parent()
@@ -142,12 +142,17 @@ impl Instance {
             .expect("run hde under unshare")
     }
 
-    /// Runs `hde run --quiet ARGS` to completion, stdout and stderr
-    /// captured, whatever its status.
-    pub fn run_output(&self, args: &[&str]) -> Output {
+    /// `hde run --quiet ARGS` of this instance, not started.
+    fn run_command(&self, args: &[&str]) -> Command {
         let mut all = vec!["run", "--quiet"];
         all.extend_from_slice(args);
         self.hde(&all)
+    }
+
+    /// Runs `hde run --quiet ARGS` to completion, stdout and stderr
+    /// captured, whatever its status.
+    pub fn run_output(&self, args: &[&str]) -> Output {
+        self.run_command(args)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .output()
@@ -172,9 +177,7 @@ impl Instance {
 
     /// Starts `hde run` (no frame limit) in the background.
     pub fn spawn_run(&self, extra_args: &[&str]) -> Child {
-        let mut args = vec!["run", "--quiet"];
-        args.extend_from_slice(extra_args);
-        self.hde(&args)
+        self.run_command(extra_args)
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
             .spawn()
@@ -184,10 +187,8 @@ impl Instance {
     /// Starts `hde run --quiet ARGS` with its stdout piped and its stderr
     /// read to the end by a thread, whose result is the run's log.
     pub fn spawn_run_logged(&self, args: &[&str]) -> (Child, std::thread::JoinHandle<String>) {
-        let mut all = vec!["run", "--quiet"];
-        all.extend_from_slice(args);
         let mut run = self
-            .hde(&all)
+            .run_command(args)
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
             .spawn()
@@ -208,24 +209,6 @@ impl Instance {
             .config(&self.iox_config())
             .create::<ipc::Service>()
             .expect("iceoryx2 node")
-    }
-
-    /// A subscriber to one of the pipeline's pub-sub services, opened with
-    /// the service's own settings and buffer.
-    pub fn subscribe<P>(
-        node: &Node<ipc::Service>,
-        name: &str,
-        spec: &open::ServiceSpec,
-    ) -> iceoryx2::port::subscriber::Subscriber<ipc::Service, P, ()>
-    where
-        P: std::fmt::Debug + ZeroCopySend + 'static,
-    {
-        open::pubsub::<P>(node, name, spec)
-            .expect("open the service")
-            .subscriber_builder()
-            .buffer_size(spec.buffer)
-            .create()
-            .expect("subscriber")
     }
 
     /// A planner's pose subscriber on this instance (stale after 200 ms).
@@ -430,6 +413,24 @@ impl Drop for Instance {
             }
         }
     }
+}
+
+/// A subscriber to one of the pipeline's pub-sub services, opened with
+/// the service's own settings and buffer.
+pub fn subscribe<P>(
+    node: &Node<ipc::Service>,
+    name: &str,
+    spec: &open::ServiceSpec,
+) -> iceoryx2::port::subscriber::Subscriber<ipc::Service, P, ()>
+where
+    P: std::fmt::Debug + ZeroCopySend + 'static,
+{
+    open::pubsub::<P>(node, name, spec)
+        .expect("open the service")
+        .subscriber_builder()
+        .buffer_size(spec.buffer)
+        .create()
+        .expect("subscriber")
 }
 
 /// Sends `sig` to `pid`.
