@@ -208,7 +208,9 @@ pub fn draw(
                 .map_err(derr)?;
         }
     }
-    if let Some((p, Arrow { foot, tip, heads })) = pose.and_then(|p| Some((p, heading_arrow(p)?))) {
+    if let Some((p, Arrow { foot, tip, heads })) =
+        pose.and_then(|p| heading_arrow(p).map(|a| (p, a)))
+    {
         let px = |q: (f32, f32)| (q.0 as i32, q.1 as i32);
         let (f, t) = (px(foot), px(tip));
         let style = ACTOR.stroke_width(3);
@@ -488,6 +490,39 @@ impl Annotator {
 mod tests {
     use super::*;
     use hde_shm_types::{Detection, PixelBox};
+
+    #[test]
+    fn the_heading_arrow_starts_at_the_foot_and_points_along_theta_image() {
+        let pose = |theta: f32, y0: f32| ActorPose {
+            source_box: PixelBox {
+                x0: 100.0,
+                y0,
+                x1: 140.0,
+                y1: 200.0,
+            },
+            theta_image: theta,
+            ..Default::default()
+        };
+        // 100 px tall: 60 px long; image right (θ 0), then image up (θ π/2).
+        let a = heading_arrow(&pose(0.0, 100.0)).unwrap();
+        assert_eq!(a.foot, (120.0, 200.0));
+        assert!((a.tip.0 - 180.0).abs() < 1e-4 && (a.tip.1 - 200.0).abs() < 1e-4);
+        let up = heading_arrow(&pose(std::f32::consts::FRAC_PI_2, 100.0)).unwrap();
+        assert!((up.tip.0 - 120.0).abs() < 1e-4 && (up.tip.1 - 140.0).abs() < 1e-4);
+        // The head's two ends lie 12 px back from the tip, either side of the shaft.
+        for h in a.heads {
+            let back = ((h.0 - a.tip.0).powi(2) + (h.1 - a.tip.1).powi(2)).sqrt();
+            assert!((back - 12.0).abs() < 1e-4 && h.0 < a.tip.0, "{h:?}");
+        }
+        assert!(a.heads[0].1 > a.tip.1 && a.heads[1].1 < a.tip.1);
+        // Length bounds: a 10 px box gets 25 px, a 400 px one 120 px.
+        let short = heading_arrow(&pose(0.0, 190.0)).unwrap();
+        let long = heading_arrow(&pose(0.0, -200.0)).unwrap();
+        assert!((short.tip.0 - short.foot.0 - 25.0).abs() < 1e-4);
+        assert!((long.tip.0 - long.foot.0 - 120.0).abs() < 1e-4);
+        // A box that is not well formed has no arrow.
+        assert_eq!(heading_arrow(&pose(0.0, 250.0)), None);
+    }
 
     #[test]
     fn boxes_arrows_and_the_path_are_painted_where_they_belong() {

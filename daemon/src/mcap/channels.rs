@@ -446,7 +446,6 @@ pub fn pose(p: &ActorPose, ground_z: f64) -> Vec<Msg> {
             x: f64::from(q.0),
             y: f64::from(q.1),
         };
-        let (fx, fy) = (f64::from(foot.0), f64::from(foot.1));
         let yellow = colour(0, true);
         let line = |points: Vec<Point2>| PointsAnnotation {
             timestamp: Some(stamp(t)),
@@ -456,13 +455,13 @@ pub fn pose(p: &ActorPose, ground_z: f64) -> Vec<Msg> {
             thickness: 3.0,
             ..Default::default()
         };
-        let tip = pt(tip);
+        let (foot, tip) = (pt(foot), pt(tip));
         let text = crate::annotate::pose_label(p);
         let ann = ImageAnnotations {
             timestamp: Some(stamp(t)),
             circles: vec![foxglove::schemas::CircleAnnotation {
                 timestamp: Some(stamp(t)),
-                position: Some(Point2 { x: fx, y: fy }),
+                position: Some(foot),
                 diameter: 8.0,
                 thickness: 1.0,
                 fill_color: Some(yellow),
@@ -470,7 +469,7 @@ pub fn pose(p: &ActorPose, ground_z: f64) -> Vec<Msg> {
                 ..Default::default()
             }],
             points: vec![
-                line(vec![Point2 { x: fx, y: fy }, tip]),
+                line(vec![foot, tip]),
                 line(vec![pt(heads[0]), tip, pt(heads[1])]),
             ],
             texts: vec![TextAnnotation {
