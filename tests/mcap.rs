@@ -26,6 +26,10 @@ fn serial() -> std::sync::MutexGuard<'static, ()> {
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
 }
 
+/// Every frame recorded raw (`RawImage`, as captured), for replays that
+/// must give the recorded poses bit for bit.
+const RAW: [&str; 4] = ["--record-images", "raw", "--record-image-hz", "0"];
+
 fn temp(tag: &str) -> PathBuf {
     hde_integration_tests::scratch_dir("mcap", tag)
 }
@@ -258,18 +262,14 @@ fn the_size_limit_closes_a_readable_recording_and_the_run_goes_on() {
     let inst = Instance::new("mcapsize", "");
     let dir = temp("size");
     let file = dir.join("run.mcap");
-    let (s, log) = ok(&inst.run_output(&[
-        "--frames",
-        "60",
-        "--record",
-        file.to_str().unwrap(),
-        "--record-images",
-        "raw",
-        "--record-image-hz",
-        "0",
-        "--record-max-mb",
-        "3",
-    ]));
+    let f = file.to_str().unwrap();
+    let args = [
+        &["--frames", "60", "--record", f][..],
+        &RAW,
+        &["--record-max-mb", "3"],
+    ]
+    .concat();
+    let (s, log) = ok(&inst.run_output(&args));
     assert_eq!(
         (s["frames"].as_u64(), s["poses"].as_u64()),
         (Some(60), Some(60)),
@@ -302,16 +302,7 @@ fn a_full_disk_stops_the_recording_not_the_run() {
     let out = inst.run_in_mount_namespace(
         script,
         dir.as_os_str(),
-        &[
-            "--frames",
-            "120",
-            "--record",
-            f,
-            "--record-images",
-            "raw",
-            "--record-image-hz",
-            "0",
-        ],
+        &[&["--frames", "120", "--record", f][..], &RAW].concat(),
     );
     let (s, log) = ok(&out);
     assert_eq!(s["frames"], 120, "{s}");
@@ -369,7 +360,6 @@ fn a_raw_recording_replays_to_the_recorded_poses_bit_for_bit() {
     let inst = Instance::new("mcapreplay", "[detect]\nmode = \"off\"\n");
     let dir = temp("replay");
     let (a, b, c) = (dir.join("a.mcap"), dir.join("b.mcap"), dir.join("c.mcap"));
-    let raw = ["--record-images", "raw", "--record-image-hz", "0"];
     let mut args = vec![
         "--frames",
         "45",
@@ -378,11 +368,11 @@ fn a_raw_recording_replays_to_the_recorded_poses_bit_for_bit() {
         "--record",
         a.to_str().unwrap(),
     ];
-    args.extend(raw);
+    args.extend(RAW);
     let (s1, log1) = ok(&inst.run_output(&args));
     let src = format!("mcap:{}", a.display());
     let mut args = vec!["--source", &src, "--record", b.to_str().unwrap()];
-    args.extend(raw);
+    args.extend(RAW);
     let (s2, log2) = ok(&inst.run_output(&args));
     let (ra, rb) = (Recording::read(&a), Recording::read(&b));
     assert_eq!(s2["frames"], 45, "every recorded frame replayed: {s2}");
@@ -498,18 +488,13 @@ fn a_viewer_that_stops_reading_costs_the_pipeline_nothing() {
     let port = free_port();
     let addr = format!("127.0.0.1:{port}");
     let child = inst
-        .hde(&[
-            "run",
-            "--quiet",
-            "--frames",
-            frames,
-            "--foxglove",
-            &addr,
-            "--record-images",
-            "raw",
-            "--record-image-hz",
-            "0",
-        ])
+        .hde(
+            &[
+                &["run", "--quiet", "--frames", frames, "--foxglove", &addr][..],
+                &RAW,
+            ]
+            .concat(),
+        )
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -547,16 +532,8 @@ fn a_vtest_run_is_recorded_with_its_detections_and_replays_with_detect_on() {
     let dir = temp("vtest");
     let (file, again) = (dir.join("vtest.mcap"), dir.join("replay.mcap"));
     // vtest.avi frames 350-794 are reserved: 40 of frames 0-349 only.
-    let (s, log) = ok(&inst.run_output(&[
-        "--frames",
-        "40",
-        "--record",
-        file.to_str().unwrap(),
-        "--record-images",
-        "raw",
-        "--record-image-hz",
-        "0",
-    ]));
+    let f = file.to_str().unwrap();
+    let (s, log) = ok(&inst.run_output(&[&["--frames", "40", "--record", f][..], &RAW].concat()));
     assert_eq!(s["frames"], 40, "{s}");
     let r = Recording::read(&file);
     check_channels(&r, true);
