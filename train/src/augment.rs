@@ -1,6 +1,7 @@
 //! Augmentation at batch time and at rendering: the mirror (with its
-//! heading), gain, contrast, and what real footage adds (grey crops, a box
-//! blur); the motion blur of the synthetic crops.
+//! heading), gain, contrast, what real footage adds (grey crops, a box
+//! blur), the detector's box jitter (shift, zoom, an occluding patch); the
+//! motion blur of the synthetic crops.
 
 use hde_shm_types::{CROP_SIZE, CROP_TENSOR_LEN};
 use rand::Rng;
@@ -57,6 +58,16 @@ pub struct Augment {
     /// Box-blur radius in pixels (0: none): defocus, small actors
     /// upscaled.
     pub blur: u8,
+    /// Scale about the crop's centre (> 1 enlarges the actor): a detector
+    /// box drawn tighter or looser than the one the crop was made from.
+    pub zoom: f32,
+    /// Shift of the content in crop pixels (x right, y down): a box off
+    /// centre.
+    pub shift: (f32, f32),
+    /// A mid-grey rectangle `[x, y, width, height]` in crop pixels painted
+    /// over the result (width 0: none): an occluder, so no single part of
+    /// the actor decides the heading.
+    pub erase: [u8; 4],
 }
 
 impl Augment {
@@ -67,6 +78,9 @@ impl Augment {
         contrast: 1.0,
         grey: false,
         blur: 0,
+        zoom: 1.0,
+        shift: (0.0, 0.0),
+        erase: [0; 4],
     };
 
     /// A random augmentation.
@@ -92,6 +106,33 @@ impl Augment {
             0
         };
         a
+    }
+
+    /// Adds the detector's box jitter to `self` (`train --augment-box`):
+    /// a zoom of 0.85–1.15, a shift of up to 8 % of the crop each way, and
+    /// one time in three a grey patch 20–40 % of the crop on each side.
+    /// None of them turns the crop, so the label stays.
+    pub fn with_box_jitter(mut self, rng: &mut ChaCha8Rng) -> Augment {
+        let n = CROP_SIZE as f32;
+        self.zoom = rng.random_range(0.85..1.15);
+        self.shift = (
+            rng.random_range(-0.08..0.08) * n,
+            rng.random_range(-0.08..0.08) * n,
+        );
+        if rng.random_bool(1.0 / 3.0) {
+            let side = |rng: &mut ChaCha8Rng| rng.random_range(0.2..0.4) * n;
+            let (w, h) = (side(rng), side(rng));
+            let x = rng.random_range(0.0..n - w);
+            let y = rng.random_range(0.0..n - h);
+            self.erase = [x as u8, y as u8, w as u8, h as u8];
+        }
+        self
+    }
+
+    /// Whether the crop's geometry changes (zoom or shift): then it is
+    /// resampled.
+    fn moves(&self) -> bool {
+        self.zoom != 1.0 || self.shift != (0.0, 0.0)
     }
 
     /// The label under this augmentation.
@@ -124,17 +165,59 @@ pub fn push_tensor(out: &mut Vec<f32>, pixels: &[u8], aug: Augment) {
         }
         pixels = &owned;
     }
+    let [ex, ey, ew, eh] = aug.erase.map(usize::from);
+    let half = (CROP_SIZE - 1) as f32 / 2.0;
+    let mut v = [0f32; 3];
     for y in 0..CROP_SIZE {
         for x in 0..CROP_SIZE {
             let sx = if aug.flip { CROP_SIZE - 1 - x } else { x };
-            let src = (y * CROP_SIZE + sx) * 3;
+            if aug.moves() {
+                // The source point of this output pixel, outside the crop
+                // mid-grey like the contract's padding.
+                let u = half + (sx as f32 - half - aug.shift.0) / aug.zoom;
+                let w = half + (y as f32 - half - aug.shift.1) / aug.zoom;
+                v = bilinear(pixels, u, w);
+            } else {
+                let src = (y * CROP_SIZE + sx) * 3;
+                for c in 0..3 {
+                    v[c] = pixels[src + c] as f32;
+                }
+            }
+            if ew > 0 && (ex..ex + ew).contains(&x) && (ey..ey + eh).contains(&y) {
+                v = [127.5; 3];
+            }
             for c in 0..3 {
-                let v = pixels[src + c] as f32;
-                let v = ((v * aug.gain - 127.5) * aug.contrast + 127.5).clamp(0.0, 255.0);
-                out[base + c * plane + y * CROP_SIZE + x] = v / 127.5 - 1.0;
+                let p = ((v[c] * aug.gain - 127.5) * aug.contrast + 127.5).clamp(0.0, 255.0);
+                out[base + c * plane + y * CROP_SIZE + x] = p / 127.5 - 1.0;
             }
         }
     }
+}
+
+/// The crop at real-valued pixel `(u, w)` by bilinear interpolation of a
+/// 192² HWC RGB8 crop; mid-grey (127.5) beyond its edge, blended over the
+/// last pixel.
+fn bilinear(pixels: &[u8], u: f32, w: f32) -> [f32; 3] {
+    let n = CROP_SIZE as isize;
+    let (x0, y0) = (u.floor(), w.floor());
+    let (fx, fy) = (u - x0, w - y0);
+    let (x0, y0) = (x0 as isize, y0 as isize);
+    let mut out = [0f32; 3];
+    for (dy, wy) in [(0, 1.0 - fy), (1, fy)] {
+        for (dx, wx) in [(0, 1.0 - fx), (1, fx)] {
+            let (xx, yy) = (x0 + dx, y0 + dy);
+            let weight = wx * wy;
+            for (c, o) in out.iter_mut().enumerate() {
+                *o += weight
+                    * if (0..n).contains(&xx) && (0..n).contains(&yy) {
+                        f32::from(pixels[((yy * n + xx) * 3) as usize + c])
+                    } else {
+                        127.5
+                    };
+            }
+        }
+    }
+    out
 }
 
 /// A separable box blur of radius `r` over a 192² HWC RGB8 crop, clamping
@@ -229,6 +312,75 @@ mod tests {
         assert_eq!(at(95, 50), 60);
         assert_eq!(at(90, 50), 0);
         assert_eq!(at(96, 0), at(96, 191));
+    }
+
+    #[test]
+    fn box_jitter_moves_and_scales_the_crop_pads_grey_and_keeps_the_label() {
+        // A black crop with one white 2×2 block.
+        let mut px = vec![0u8; CROP_SIZE * CROP_SIZE * 3];
+        for (x, y) in [(100, 60), (101, 60), (100, 61), (101, 61)] {
+            let i = (y * CROP_SIZE + x) * 3;
+            px[i..i + 3].fill(255);
+        }
+        let plane = CROP_SIZE * CROP_SIZE;
+        let at = |t: &[f32], x: usize, y: usize| t[plane + y * CROP_SIZE + x];
+        let (white, black, grey) = (1.0, -1.0, 0.0);
+        // A whole-pixel shift moves it exactly; what comes in from beyond
+        // the edge is the contract's mid-grey.
+        let shifted = Augment {
+            shift: (10.0, -5.0),
+            ..Augment::NONE
+        };
+        let mut t = Vec::new();
+        push_tensor(&mut t, &px, shifted);
+        assert_eq!(at(&t, 110, 55), white);
+        assert_eq!(at(&t, 111, 56), white);
+        assert_eq!(at(&t, 100, 60), black);
+        assert_eq!(at(&t, 5, 100), grey, "left of the source crop");
+        assert_eq!(at(&t, 100, 190), grey, "below it");
+        assert_eq!(shifted.theta(0.7), 0.7, "no turn, no new label");
+        // Zooming out about the centre (95.5) halves distances: the block
+        // at 100.5 from the centre's 95.5 lands at 98, the border is grey.
+        let mut t = Vec::new();
+        push_tensor(
+            &mut t,
+            &px,
+            Augment {
+                zoom: 0.5,
+                ..Augment::NONE
+            },
+        );
+        assert!(at(&t, 98, 78) > 0.0, "{}", at(&t, 98, 78));
+        assert_eq!(at(&t, 100, 60), black);
+        assert_eq!(at(&t, 2, 2), grey);
+        // The patch is grey over whatever was there.
+        let mut t = Vec::new();
+        push_tensor(
+            &mut t,
+            &px,
+            Augment {
+                erase: [90, 50, 20, 20],
+                ..Augment::NONE
+            },
+        );
+        assert_eq!(at(&t, 100, 60), grey);
+        assert_eq!(at(&t, 89, 60), black);
+        // Drawn within their ranges, the patch inside the crop one time in
+        // three.
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let augs: Vec<Augment> = (0..3000)
+            .map(|_| Augment::NONE.with_box_jitter(&mut rng))
+            .collect();
+        let lim = 0.08 * CROP_SIZE as f32;
+        assert!(augs.iter().all(|a| (0.85..1.15).contains(&a.zoom)
+            && a.shift.0.abs() <= lim
+            && a.shift.1.abs() <= lim));
+        let erased: Vec<_> = augs.iter().filter(|a| a.erase[2] > 0).collect();
+        assert!((900..1100).contains(&erased.len()), "{}", erased.len());
+        assert!(erased.iter().all(|a| {
+            let [x, y, w, h] = a.erase.map(usize::from);
+            x + w <= CROP_SIZE && y + h <= CROP_SIZE && w >= 38 && h >= 38
+        }));
     }
 
     #[test]

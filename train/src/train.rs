@@ -71,6 +71,10 @@ pub struct TrainConfig {
     /// blur, wider contrast).
     #[serde(default)]
     pub augment_real: bool,
+    /// Jitter the crop as a detector's box would
+    /// ([`Augment::with_box_jitter`]: shift, zoom, an occluding patch).
+    #[serde(default)]
+    pub augment_box: bool,
 }
 
 impl Default for TrainConfig {
@@ -93,6 +97,7 @@ impl Default for TrainConfig {
             init: None,
             mix: Vec::new(),
             augment_real: false,
+            augment_box: false,
         }
     }
 }
@@ -342,10 +347,19 @@ impl Trainer {
         windows: &WindowSampler,
     ) -> (Vec<usize>, Vec<Augment>) {
         let mut all: Vec<usize> = (0..self.config.batch).map(|_| labeled.draw(rng)).collect();
-        let augment = if self.config.augment_real {
+        let photometric = if self.config.augment_real {
             Augment::random_real
         } else {
             Augment::random
+        };
+        let boxes = self.config.augment_box;
+        let augment = |rng: &mut ChaCha8Rng| {
+            let a = photometric(rng);
+            if boxes {
+                a.with_box_jitter(rng)
+            } else {
+                a
+            }
         };
         let mut augs: Vec<Augment> = (0..all.len()).map(|_| augment(rng)).collect();
         if !windows.is_empty() {

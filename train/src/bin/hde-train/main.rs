@@ -207,6 +207,12 @@ struct TrainArgs {
     /// cameras), a 1-2 px blur one time in four and a wider contrast range.
     #[arg(long)]
     augment_real: bool,
+    /// Jitter each crop as a detector's box would: a zoom of 0.85-1.15, a
+    /// shift of up to 8 % of the crop each way and, one time in three, a
+    /// grey patch hiding 20-40 % of the crop on each side (the label stays:
+    /// nothing turns). Against learning real crops by heart.
+    #[arg(long)]
+    augment_box: bool,
     /// Draw each labeled crop's class first, uniformly over the classes in
     /// the data, then a crop of that class: cars are seen as often as
     /// persons even when most crops are persons.
@@ -364,6 +370,7 @@ fn train(a: TrainArgs) -> Result<()> {
         init: a.init,
         mix: a.mix.clone(),
         augment_real: a.augment_real,
+        augment_box: a.augment_box,
         ..TrainConfig::default()
     };
     if !a.mix.is_empty() && a.mix.len() != a.data.len() {
