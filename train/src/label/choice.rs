@@ -37,6 +37,10 @@ pub struct ChoiceRule {
     pub max_disagreement: f64,
     /// At most this many automatic labels per track.
     pub keep_per_track: Option<usize>,
+    /// Where teacher and motion agree, the motion's label wins (by default
+    /// the teacher's): for a fixed camera looking steeply down on walkers,
+    /// whose backs the teacher reads ±35° about the way they walk.
+    pub prefer_motion: bool,
 }
 
 impl Default for ChoiceRule {
@@ -44,6 +48,7 @@ impl Default for ChoiceRule {
         ChoiceRule {
             max_disagreement: PI / 4.0,
             keep_per_track: None,
+            prefer_motion: false,
         }
     }
 }
@@ -125,7 +130,12 @@ pub fn choose(
                 };
                 cands.push((Source::Manual, c, None));
             }
-            for (s, m) in [(Source::Teacher, teacher), (Source::Motion, motion)] {
+            let automatic = if rule.prefer_motion {
+                [(Source::Motion, motion), (Source::Teacher, teacher)]
+            } else {
+                [(Source::Teacher, teacher), (Source::Motion, motion)]
+            };
+            for (s, m) in automatic {
                 if let Some(c) = m.get(&r.file) {
                     let verdict = c.rejected.then(|| Verdict::Rejected(c.note.clone()));
                     cands.push((s, c.clone(), verdict));
@@ -268,6 +278,29 @@ mod tests {
         assert_eq!(d[4].candidates[0].2, Verdict::Used);
         assert_eq!(d[4].candidates[1].2, Verdict::Overridden);
         assert_eq!(d[0].candidates[1].2, Verdict::Overridden);
+        // Preferring the motion swaps the two where both are usable and
+        // agree; nothing else changes.
+        let rule = ChoiceRule {
+            prefer_motion: true,
+            ..ChoiceRule::default()
+        };
+        let d = choose(&rows, &manual, &teacher, &motion, &rule);
+        let label = |k: usize| {
+            d[k].label
+                .map(|(s, t)| (s, (t.to_degrees() * 10.0).round() / 10.0))
+        };
+        assert_eq!(label(0), Some((Source::Manual, 57.3)));
+        assert_eq!(label(1), Some((Source::Motion, 30.0)), "agree: motion's");
+        assert_eq!(label(2), None, "100° apart: still neither");
+        assert_eq!(label(3), Some((Source::Motion, -20.0)));
+        assert_eq!(label(4), None);
+        let teacher_verdict = |k: usize| {
+            d[k].candidates
+                .iter()
+                .find(|c| c.0 == Source::Teacher)
+                .map(|c| c.2.clone())
+        };
+        assert_eq!(teacher_verdict(1), Some(Verdict::Overridden));
     }
 
     #[test]

@@ -8,7 +8,8 @@
 //! otherwise the teacher's, when it passed the teacher's rules and, where
 //! the actor walks, agrees with the motion within `max_disagreement`
 //! (disagreeing, neither is used: one of them is wrong and nothing says
-//! which); otherwise the motion's. `keep_per_track` then keeps at most K
+//! which); otherwise the motion's (`prefer_motion` swaps the two where
+//! both are usable and agree). `keep_per_track` then keeps at most K
 //! automatic labels per track, spread over it, the surest of each stretch
 //! (the paper's few labels per video; hand labels are always kept).
 

@@ -8,7 +8,8 @@ use std::path::Path;
 use super::{io_err, replace_as, Candidate, Candidates, ChoiceRule, Csv, LabelError, LABELS};
 
 /// The rule a `label` run chose by (`--max-disagreement-deg`,
-/// `--keep-per-track`), kept so the labelling page decides as it did.
+/// `--keep-per-track`, `--prefer-motion`), kept so the labelling page
+/// decides as it did.
 pub const RULE: &str = "label-rule.json";
 
 /// Writes `rule` as `dir/label-rule.json`.
@@ -16,6 +17,7 @@ pub fn write_rule(dir: &Path, rule: &ChoiceRule) -> Result<(), LabelError> {
     let v = serde_json::json!({
         "max_disagreement_deg": rule.max_disagreement.to_degrees(),
         "keep_per_track": rule.keep_per_track,
+        "prefer_motion": rule.prefer_motion,
     });
     replace_as(&dir.join(RULE), &format!("{v:#}\n"), "json.part")
 }
@@ -44,9 +46,17 @@ pub fn read_rule(dir: &Path) -> Result<ChoiceRule, LabelError> {
                 .ok_or_else(|| bad("`keep_per_track` is not a count".into()))? as usize,
         ),
     };
+    // Absent in the files of runs before the key existed: the teacher.
+    let prefer_motion = match &v["prefer_motion"] {
+        serde_json::Value::Null => false,
+        p => p
+            .as_bool()
+            .ok_or_else(|| bad("`prefer_motion` is not true or false".into()))?,
+    };
     Ok(ChoiceRule {
         max_disagreement: deg.to_radians(),
         keep_per_track: keep,
+        prefer_motion,
     })
 }
 

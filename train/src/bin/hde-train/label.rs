@@ -69,6 +69,12 @@ pub struct LabelArgs {
     /// label is used.
     #[arg(long, default_value_t = 45.0)]
     max_disagreement_deg: f64,
+    /// Where teacher and motion agree, use the motion's label instead of
+    /// the teacher's (fixed cameras looking steeply down on walkers, whose
+    /// backs the teacher reads up to ±35° off the way they walk:
+    /// docs/footage.md, "The Oculus hall").
+    #[arg(long, requires = "from_motion")]
+    prefer_motion: bool,
     /// The teacher's Python interpreter.
     #[arg(long, default_value = ".deps/teacher/venv/bin/python")]
     teacher_python: PathBuf,
@@ -147,6 +153,7 @@ fn label(a: &LabelArgs) -> Result<()> {
     let rule = ChoiceRule {
         max_disagreement: a.max_disagreement_deg.to_radians(),
         keep_per_track: a.keep_per_track,
+        prefer_motion: a.prefer_motion,
     };
     let decisions = label::choose(&rows, &manual, &teacher, &motion, &rule);
     let counts = label::write_labels(&a.dir, &decisions)?;

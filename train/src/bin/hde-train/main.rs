@@ -44,7 +44,8 @@ enum Command {
     /// a walking actor faces where its foot point moves; fixed cameras)
     /// and by hand (DIR/manual.csv or --manual). Per crop a hand label
     /// wins, then the teacher's where it passes its rules and agrees with
-    /// the motion, then the motion's. Writes DIR/index.csv's labels
+    /// the motion, then the motion's (--prefer-motion: the motion's before
+    /// the teacher's where they agree). Writes DIR/index.csv's labels
     /// (labels already there that it did not write count as hand labels)
     /// and every candidate with its verdict into DIR/labels.csv. With
     /// --serve, a local web page to check and set the labels by hand.
