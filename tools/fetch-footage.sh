@@ -136,21 +136,19 @@ for spec in "${todo[@]}"; do
 import sys, tarfile, zipfile
 whl, dest, *members = sys.argv[1:]
 if whl.endswith(".tar.gz"):
-    with tarfile.open(whl) as t:
-        names = set(t.getnames())
-        missing = [m for m in members if m not in names]
-        if missing:
-            sys.exit(f"fetch-footage: {', '.join(missing)} not in {whl}")
-        for m in members:
-            t.extract(m, dest, filter="data")
+    a = tarfile.open(whl)
+    # the "data" filter refuses links and paths out of dest (Python >= 3.11.4)
+    safe = {"filter": "data"} if hasattr(tarfile, "data_filter") else {}
+    names, extract = set(a.getnames()), lambda m: a.extract(m, dest, **safe)
 else:
-    with zipfile.ZipFile(whl) as z:
-        names = set(z.namelist())
-        missing = [m for m in members if m not in names]
-        if missing:
-            sys.exit(f"fetch-footage: {', '.join(missing)} not in {whl}")
-        for m in members:
-            z.extract(m, dest)
+    a = zipfile.ZipFile(whl)
+    names, extract = set(a.namelist()), lambda m: a.extract(m, dest)
+with a:
+    missing = [m for m in members if m not in names]
+    if missing:
+        sys.exit(f"fetch-footage: {', '.join(missing)} not in {whl}")
+    for m in members:
+        extract(m)
 PY
   got="$(sha256sum "$dl/x/$member" | cut -d' ' -f1)"
   [ "$got" = "$member_sha" ] || die "$member in $(basename "$whl"): sha256 $got, expected $member_sha"

@@ -240,6 +240,12 @@ mod tests {
         }
     }
 
+    /// A decision's label in degrees, to a tenth.
+    fn rounded(d: &Decision) -> Option<(Source, f64)> {
+        d.label
+            .map(|(s, t)| (s, (t.to_degrees() * 10.0).round() / 10.0))
+    }
+
     #[test]
     fn hand_beats_teacher_beats_motion_and_a_disagreement_uses_neither() {
         let rows = scripted(0, &[(5, (10.0, 0.0))]);
@@ -258,10 +264,7 @@ mod tests {
             (f(3), cand(-20.0, 0.5, false)),
         ]);
         let d = choose(&rows, &manual, &teacher, &motion, &ChoiceRule::default());
-        let label = |k: usize| {
-            d[k].label
-                .map(|(s, t)| (s, (t.to_degrees() * 10.0).round() / 10.0))
-        };
+        let label = |k: usize| rounded(&d[k]);
         assert_eq!(label(0), Some((Source::Manual, 57.3)));
         assert_eq!(label(1), Some((Source::Teacher, 10.0)), "20° apart: agree");
         assert_eq!(label(2), None, "100° apart: neither");
@@ -285,10 +288,7 @@ mod tests {
             ..ChoiceRule::default()
         };
         let d = choose(&rows, &manual, &teacher, &motion, &rule);
-        let label = |k: usize| {
-            d[k].label
-                .map(|(s, t)| (s, (t.to_degrees() * 10.0).round() / 10.0))
-        };
+        let label = |k: usize| rounded(&d[k]);
         assert_eq!(label(0), Some((Source::Manual, 57.3)));
         assert_eq!(label(1), Some((Source::Motion, 30.0)), "agree: motion's");
         assert_eq!(label(2), None, "100° apart: still neither");
