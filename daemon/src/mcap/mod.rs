@@ -49,6 +49,11 @@ pub const FRAMES_IN_FLIGHT: usize = 4;
 const JPEG_QUALITY: u8 = 85;
 /// The path on the ground is sent at most this often.
 const PATH_PERIOD_NS: u64 = 500_000_000;
+
+/// Frames remembered whose calibration waits for the first camera message
+/// (a frame can reach the recorder before the camera pose does); beyond
+/// this many the oldest go without one.
+const UNCALIBRATED: usize = 64;
 /// The recorder's nice value (as the track recorder's).
 const NICE: i32 = 10;
 
@@ -328,13 +333,52 @@ impl Intake {
     }
 }
 
+/// The calibration every image gets: at once when the camera is known,
+/// else when its first message comes (a frame can reach the recorder
+/// before the camera pose does), at the frame's own time: the intrinsics
+/// do not change with the pose.
+#[derive(Default)]
+struct Calibrations {
+    camera: Option<CameraPose>,
+    /// `(capture_ns, seq)` of the frames seen before any camera message,
+    /// at most [`UNCALIBRATED`] (the oldest go without).
+    waiting: VecDeque<(u64, u64)>,
+}
+
+impl Calibrations {
+    /// The calibration of a frame, or `None` while no camera is known
+    /// (the frame is remembered).
+    fn frame(&mut self, time_ns: u64, seq: u64) -> Option<Msg> {
+        match &self.camera {
+            Some(c) => Some(channels::calibration(c, time_ns, seq)),
+            None => {
+                if self.waiting.len() == UNCALIBRATED {
+                    self.waiting.pop_front();
+                }
+                self.waiting.push_back((time_ns, seq));
+                None
+            }
+        }
+    }
+
+    /// A camera message: the calibrations of the frames that came before
+    /// the first one.
+    fn camera(&mut self, c: &CameraPose) -> Vec<Msg> {
+        self.camera = Some(*c);
+        self.waiting
+            .drain(..)
+            .map(|(t, seq)| channels::calibration(c, t, seq))
+            .collect()
+    }
+}
+
 /// The writer thread: messages into the sinks.
 struct Writer {
     file: Option<FileSink>,
     live: Option<LiveSink>,
     images: ImageFormat,
     ground_z: f64,
-    camera: Option<CameraPose>,
+    calibrations: Calibrations,
     trail: VecDeque<(f64, f64)>,
     last_path_ns: u64,
     failed: u64,
@@ -369,8 +413,7 @@ impl Writer {
                         }
                     }
                 }
-                if let Some(c) = self.camera {
-                    let m = channels::calibration(&c, f.capture_ns, f.seq);
+                if let Some(m) = self.calibrations.frame(f.capture_ns, f.seq) {
                     self.out(&m);
                 }
             }
@@ -380,8 +423,10 @@ impl Writer {
                 }
             }
             Item::Camera(c) => {
-                self.camera = Some(*c);
                 for m in channels::camera(&c) {
+                    self.out(&m);
+                }
+                for m in self.calibrations.camera(&c) {
                     self.out(&m);
                 }
             }
@@ -527,7 +572,7 @@ pub fn run(cfg: &Config, opts: &McapOptions) -> Result<McapSummary, McapError> {
         live,
         images: opts.images,
         ground_z: cfg.raycast.ground_z,
-        camera: None,
+        calibrations: Calibrations::default(),
         trail: VecDeque::new(),
         last_path_ns: 0,
         failed: 0,
@@ -597,4 +642,40 @@ pub fn run(cfg: &Config, opts: &McapOptions) -> Result<McapSummary, McapError> {
     let json = serde_json::to_string(&s).unwrap_or_default();
     info!(bytes = s.bytes, summary = %json, "mcap recorder finished");
     Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_frame_gets_one_calibration_even_before_the_camera_is_known() {
+        let mut cal = Calibrations::default();
+        // Two frames before the first camera message: none yet.
+        assert!(cal.frame(100, 1).is_none());
+        assert!(cal.frame(200, 2).is_none());
+        let mut cam = CameraPose::default();
+        cam.intrinsics.fx = 800.0;
+        cam.intrinsics.width = 640;
+        // The camera brings theirs, at their own times and seqs, once.
+        let late = cal.camera(&cam);
+        assert_eq!(
+            late.iter()
+                .map(|m| (m.topic, m.time_ns, m.seq))
+                .collect::<Vec<_>>(),
+            [(Topic::Calibration, 100, 1), (Topic::Calibration, 200, 2)]
+        );
+        assert!(cal.camera(&cam).is_empty(), "not twice");
+        // Later frames get theirs at once.
+        let m = cal.frame(300, 3).map(|m| (m.topic, m.time_ns, m.seq));
+        assert_eq!(m, Some((Topic::Calibration, 300, 3)));
+        // Without a camera, only the newest UNCALIBRATED wait.
+        let mut cal = Calibrations::default();
+        for k in 0..UNCALIBRATED as u64 + 5 {
+            assert!(cal.frame(k, k).is_none());
+        }
+        let late = cal.camera(&cam);
+        assert_eq!(late.len(), UNCALIBRATED);
+        assert_eq!(late[0].seq, 5);
+    }
 }
