@@ -3,7 +3,8 @@
 //! blur), the detector's box jitter (shift, zoom, an occluding patch); the
 //! motion blur of the synthetic crops.
 
-use hde_shm_types::{CROP_SIZE, CROP_TENSOR_LEN};
+use hde_shm_types::{PixelBox, CROP_SIZE, CROP_TENSOR_LEN};
+use hde_vision::crop::{crop_to_vec, tensor_to_rgb8, BoxLimits, FrameView};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
@@ -152,7 +153,7 @@ pub fn push_tensor(out: &mut Vec<f32>, pixels: &[u8], aug: Augment) {
     let plane = CROP_SIZE * CROP_SIZE;
     let mut owned;
     let mut pixels = pixels;
-    if aug.grey || aug.blur > 0 {
+    if aug.grey || aug.blur > 0 || aug.moves() || aug.erase[2] > 0 {
         owned = pixels.to_vec();
         if aug.grey {
             for p in owned.chunks_exact_mut(3) {
@@ -163,59 +164,61 @@ pub fn push_tensor(out: &mut Vec<f32>, pixels: &[u8], aug: Augment) {
         if aug.blur > 0 {
             box_blur(&mut owned, aug.blur as usize);
         }
+        if aug.moves() {
+            owned = jitter(&owned, aug.zoom, aug.shift);
+        }
+        let [ex, ey, ew, eh] = aug.erase.map(usize::from);
+        let ew = ew.min(CROP_SIZE.saturating_sub(ex));
+        for y in ey..(ey + eh).min(CROP_SIZE) {
+            let row = (y * CROP_SIZE + ex) * 3;
+            owned[row..row + ew * 3].fill(MID_GREY);
+        }
         pixels = &owned;
     }
-    let [ex, ey, ew, eh] = aug.erase.map(usize::from);
-    let half = (CROP_SIZE - 1) as f32 / 2.0;
-    let mut v = [0f32; 3];
     for y in 0..CROP_SIZE {
         for x in 0..CROP_SIZE {
             let sx = if aug.flip { CROP_SIZE - 1 - x } else { x };
-            if aug.moves() {
-                // The source point of this output pixel, outside the crop
-                // mid-grey like the contract's padding.
-                let u = half + (sx as f32 - half - aug.shift.0) / aug.zoom;
-                let w = half + (y as f32 - half - aug.shift.1) / aug.zoom;
-                v = bilinear(pixels, u, w);
-            } else {
-                let src = (y * CROP_SIZE + sx) * 3;
-                for c in 0..3 {
-                    v[c] = pixels[src + c] as f32;
-                }
-            }
-            if ew > 0 && (ex..ex + ew).contains(&x) && (ey..ey + eh).contains(&y) {
-                v = [127.5; 3];
-            }
+            let src = (y * CROP_SIZE + sx) * 3;
             for c in 0..3 {
-                let p = ((v[c] * aug.gain - 127.5) * aug.contrast + 127.5).clamp(0.0, 255.0);
-                out[base + c * plane + y * CROP_SIZE + x] = p / 127.5 - 1.0;
+                let v = pixels[src + c] as f32;
+                let v = ((v * aug.gain - 127.5) * aug.contrast + 127.5).clamp(0.0, 255.0);
+                out[base + c * plane + y * CROP_SIZE + x] = v / 127.5 - 1.0;
             }
         }
     }
 }
 
-/// The crop at real-valued pixel `(u, w)` by bilinear interpolation of a
-/// 192² HWC RGB8 crop; mid-grey (127.5) beyond its edge, blended over the
-/// last pixel.
-fn bilinear(pixels: &[u8], u: f32, w: f32) -> [f32; 3] {
-    let n = CROP_SIZE as isize;
-    let (x0, y0) = (u.floor(), w.floor());
-    let (fx, fy) = (u - x0, w - y0);
-    let (x0, y0) = (x0 as isize, y0 as isize);
-    let mut out = [0f32; 3];
-    for (dy, wy) in [(0, 1.0 - fy), (1, fy)] {
-        for (dx, wx) in [(0, 1.0 - fx), (1, fx)] {
-            let (xx, yy) = (x0 + dx, y0 + dy);
-            let weight = wx * wy;
-            for (c, o) in out.iter_mut().enumerate() {
-                *o += weight
-                    * if (0..n).contains(&xx) && (0..n).contains(&yy) {
-                        f32::from(pixels[((yy * n + xx) * 3) as usize + c])
-                    } else {
-                        127.5
-                    };
-            }
-        }
+/// The contract's padding grey as a stored crop holds it
+/// (`hde_vision::crop::tensor_to_rgb8` of 0).
+const MID_GREY: u8 = 128;
+
+/// A 192² HWC RGB8 crop cut again by the crop kernel itself
+/// (`hde_vision::crop`): a square of side 192 / `zoom` centred on the
+/// crop's centre moved against `shift`, so the content is scaled by `zoom`
+/// about the centre and moved by `shift`; beyond the crop it is the
+/// contract's grey, as infer's padding is.
+fn jitter(pixels: &[u8], zoom: f32, shift: (f32, f32)) -> Vec<u8> {
+    let n = CROP_SIZE as f32;
+    let frame = FrameView {
+        data: pixels,
+        width: CROP_SIZE as u32,
+        height: CROP_SIZE as u32,
+        stride: CROP_SIZE * 3,
+    };
+    let side = n / zoom;
+    let (cx, cy) = (0.5 * n - shift.0 / zoom, 0.5 * n - shift.1 / zoom);
+    let square = PixelBox {
+        x0: cx - 0.5 * side,
+        y0: cy - 0.5 * side,
+        x1: cx + 0.5 * side,
+        y1: cy + 0.5 * side,
+    };
+    let mut out = Vec::new();
+    match crop_to_vec(&frame, &square, &BoxLimits::default()) {
+        Ok((t, _)) => tensor_to_rgb8(&t, &mut out),
+        // Only a square wholly off the crop (a shift beyond its size, which
+        // `with_box_jitter` never draws): nothing of the crop is left.
+        Err(_) => out.resize(pixels.len(), MID_GREY),
     }
     out
 }
@@ -324,7 +327,9 @@ mod tests {
         }
         let plane = CROP_SIZE * CROP_SIZE;
         let at = |t: &[f32], x: usize, y: usize| t[plane + y * CROP_SIZE + x];
-        let (white, black, grey) = (1.0, -1.0, 0.0);
+        // Grey is the padding as stored crops hold it (128, as infer's 0
+        // quantised by `tensor_to_rgb8`).
+        let (white, black, grey) = (1.0, -1.0, f32::from(MID_GREY) / 127.5 - 1.0);
         // A whole-pixel shift moves it exactly; what comes in from beyond
         // the edge is the contract's mid-grey.
         let shifted = Augment {
