@@ -249,9 +249,15 @@ FOOTAGE    := .deps/media/market-street-1906.mp4 .deps/media/sports2d-demo.mp4 \
               .deps/media/pose2sim-calib.qca.txt .deps/media/oculus-hall.mp4
 TEACHER    := .deps/teacher/pose_landmark_full.tflite .deps/teacher/venv/.hde-pins
 
-.PHONY: footage teacher test-teacher
+.PHONY: footage teacher test-teacher real-data
 footage: $(FOOTAGE)
 teacher: $(TEACHER)
+
+## real-data: the real datasets of docs/footage.md in runs/ (the footage
+## recorded through the pipeline, labelled by the teacher and motion, split
+## by track with the labels checked by eye cleared; tools/real-data.sh)
+real-data: build footage teacher
+	tools/real-data.sh runs
 
 ## test-teacher: the pose teacher end to end on real footage (tests/teacher.rs:
 ## the Sports2D demo recorded through the pipeline, labelled by

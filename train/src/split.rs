@@ -2,13 +2,23 @@
 //! track (`hde-train split`): whole sequences go to one side, so no actor's
 //! neighbouring frames sit on both. The outputs are index files only; their
 //! rows name the recording's crops by a relative path (`../rec/crops/…`),
-//! nothing is copied. Labels found wrong by eye (a CSV `file,reason`) are
-//! cleared on both sides: the crop stays as unlabelled data.
+//! nothing is copied. Labels found wrong by eye are cleared on both sides:
+//! the crop stays as unlabelled data.
+//!
+//! A list of wrong labels names its crops one of two ways. By file
+//! (`file,reason`): exact, but only for the recording it was made on, since
+//! another recording of the same video (another machine, other load)
+//! detects, tracks and drops differently and numbers its sequences
+//! differently. By what the crop shows (`seq,box_x0,box_y0,box_x1,box_y1,
+//! reason`: the frame's index on the video's timeline and the detector's
+//! box): a crop of any recording of that video matches an entry of its own
+//! frame whose box overlaps its own by [`MATCH_IOU`], so the check made by
+//! eye once carries over. [`content_keys`] turns a by-file list into one.
 
 use std::collections::BTreeMap;
 use std::path::{Component, Path, PathBuf};
 
-use crate::label::{io_err, Csv, LabelError};
+use crate::label::{io_err, read_tracks, Csv, LabelError, TrackRow};
 
 /// Which sequences go to validation: those with `sequence % every ==
 /// offset`.
@@ -29,39 +39,210 @@ pub struct SplitCounts {
     pub val: (usize, usize),
     /// Labels cleared as wrong.
     pub rejected: usize,
+    /// Entries of the lists by content that match no crop of this
+    /// recording (a recording that found other boxes, or another video).
+    pub unmatched: usize,
 }
 
-/// Reads a list of rejected labels: a CSV whose header names `file`
-/// (other columns, such as the reason, are for people).
-pub fn read_rejected(path: &Path) -> Result<BTreeMap<String, String>, LabelError> {
+/// The least intersection over union at which a box of a list by content
+/// names a recorded crop of the same frame. Two recordings of one video
+/// give the same box for the same person to well above it (the detector is
+/// the same); two people of one frame rarely overlap that much.
+pub const MATCH_IOU: f64 = 0.5;
+
+/// The columns of a list by content, before its reason.
+pub const CONTENT_COLUMNS: &str = "seq,box_x0,box_y0,box_x1,box_y1";
+
+/// One entry of a list by content.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ContentKey {
+    /// The frame's index on the video's timeline (`tracks.csv`'s `seq`).
+    pub seq: u64,
+    /// The detector's box `[x0, y0, x1, y1]`, frame pixels.
+    pub bbox: [f64; 4],
+    /// Why the label is wrong (for people).
+    pub reason: String,
+}
+
+/// Labels found wrong by eye, from one or more lists.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Rejections {
+    /// By crop file: the reason.
+    pub by_file: BTreeMap<String, String>,
+    /// By what the crop shows.
+    pub by_content: Vec<ContentKey>,
+}
+
+impl Rejections {
+    /// Adds another list's entries.
+    pub fn extend(&mut self, other: Rejections) {
+        self.by_file.extend(other.by_file);
+        self.by_content.extend(other.by_content);
+    }
+
+    /// Whether no list named anything.
+    pub fn is_empty(&self) -> bool {
+        self.by_file.is_empty() && self.by_content.is_empty()
+    }
+}
+
+/// Reads a list of rejected labels: by content when its header has the
+/// columns of [`CONTENT_COLUMNS`], else by the `file` column. Every other
+/// column (the reason, a `file` beside the content) is for people; the
+/// last may hold commas.
+pub fn read_rejected(path: &Path) -> Result<Rejections, LabelError> {
     let csv = Csv::read(path)?;
-    let file = csv.col("file", "file,reason")?;
     let columns = csv.columns();
-    Ok(csv
-        .rows()
-        .filter_map(|(_, l)| {
-            let f: Vec<&str> = l.splitn(columns.max(file + 1), ',').collect();
-            let name = f.get(file)?.trim();
-            let rest = f.iter().enumerate().filter(|(i, _)| *i != file);
-            let reason: Vec<&str> = rest.map(|(_, v)| v.trim()).collect();
-            (!name.is_empty()).then(|| (name.to_owned(), reason.join(",")))
-        })
-        .collect())
+    let content: Option<Vec<usize>> = CONTENT_COLUMNS
+        .split(',')
+        .map(|c| csv.col(c, "").ok())
+        .collect();
+    let key_columns = match &content {
+        Some(c) => c.clone(),
+        None => vec![csv.col("file", &format!("file,reason or {CONTENT_COLUMNS},reason"))?],
+    };
+    let mut out = Rejections::default();
+    for (line, l) in csv.rows() {
+        if l.trim().is_empty() {
+            continue;
+        }
+        let f: Vec<&str> = l.splitn(columns.max(1), ',').map(str::trim).collect();
+        let get = |k: usize| f.get(k).copied().unwrap_or_default();
+        let reason: Vec<&str> = (0..f.len())
+            .filter(|k| !key_columns.contains(k) && csv.name(*k) != "file")
+            .map(get)
+            .collect();
+        let reason = reason.join(",");
+        match &content {
+            None => {
+                let name = get(key_columns[0]);
+                if !name.is_empty() {
+                    out.by_file.insert(name.to_owned(), reason);
+                }
+            }
+            Some(c) => {
+                let num = |k: usize| {
+                    get(c[k]).parse::<f64>().map_err(|_| {
+                        csv.bad(
+                            line,
+                            format!("`{}` is {:?}, not a number", csv.name(c[k]), get(c[k])),
+                        )
+                    })
+                };
+                let seq = get(c[0]).parse::<u64>().map_err(|_| {
+                    csv.bad(line, format!("`seq` is {:?}, not a frame index", get(c[0])))
+                })?;
+                out.by_content.push(ContentKey {
+                    seq,
+                    bbox: [num(1)?, num(2)?, num(3)?, num(4)?],
+                    reason,
+                });
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Intersection over union of two boxes `[x0, y0, x1, y1]`.
+fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
+    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
+    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
+    let inter = w * h;
+    let area = |r: &[f64; 4]| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
+    let union = area(a) + area(b) - inter;
+    if union > 0.0 {
+        inter / union
+    } else {
+        0.0
+    }
+}
+
+/// The crop files of `rows` that `rejections` name, each with its reason,
+/// and how many entries by content named none of them. A crop matches the
+/// entry of its frame with the largest overlap, if that is ≥ [`MATCH_IOU`].
+fn matches(rows: &[TrackRow], rejections: &Rejections) -> (BTreeMap<String, String>, usize) {
+    let mut hit = rejections.by_file.clone();
+    let mut used = vec![false; rejections.by_content.len()];
+    if !rejections.by_content.is_empty() {
+        let mut by_seq: BTreeMap<u64, Vec<usize>> = BTreeMap::new();
+        for (k, key) in rejections.by_content.iter().enumerate() {
+            by_seq.entry(key.seq).or_default().push(k);
+        }
+        for r in rows {
+            let Some(keys) = r.seq.and_then(|s| by_seq.get(&s)) else {
+                continue;
+            };
+            let best = keys
+                .iter()
+                .map(|&k| (k, iou(&r.bbox, &rejections.by_content[k].bbox)))
+                .max_by(|a, b| a.1.total_cmp(&b.1));
+            if let Some((k, _)) = best.filter(|(_, o)| *o >= MATCH_IOU) {
+                used[k] = true;
+                hit.entry(r.file.clone())
+                    .or_insert_with(|| rejections.by_content[k].reason.clone());
+            }
+        }
+    }
+    (hit, used.iter().filter(|u| !**u).count())
+}
+
+/// The recording's `tracks.csv`, needed only when a list names crops by
+/// content.
+fn tracks_for(dir: &Path, rejections: &Rejections) -> Result<Vec<TrackRow>, LabelError> {
+    if rejections.by_content.is_empty() {
+        return Ok(Vec::new());
+    }
+    let rows = read_tracks(&dir.join("tracks.csv"))?;
+    if rows.iter().all(|r| r.seq.is_none()) {
+        return Err(LabelError::Format {
+            path: dir.join("tracks.csv"),
+            line: 1,
+            message: "no `seq` column: a list by content needs the frames' indices \
+                      (record again with this version of hde)"
+                .into(),
+        });
+    }
+    Ok(rows)
+}
+
+/// The labelled crops of the recording in `dir` that `rejections` name, as a
+/// list by content (`seq,box_x0,box_y0,box_x1,box_y1,file,reason`, the
+/// file for people), so that the check carries over to other recordings of
+/// the same video.
+pub fn content_keys(dir: &Path, rejections: &Rejections) -> Result<String, LabelError> {
+    let rows = read_tracks(&dir.join("tracks.csv"))?;
+    let (hit, _) = matches(&rows, rejections);
+    let mut out = format!("{CONTENT_COLUMNS},file,reason\n");
+    for r in &rows {
+        let (Some(reason), Some(seq)) = (hit.get(&r.file), r.seq) else {
+            continue;
+        };
+        let [x0, y0, x1, y1] = r.bbox;
+        out.push_str(&format!(
+            "{seq},{x0:.1},{y0:.1},{x1:.1},{y1:.1},{},{reason}\n",
+            r.file
+        ));
+    }
+    Ok(out)
 }
 
 /// Splits `dir`'s `index.csv` into `train/index.csv` and `val/index.csv`
-/// by `rule`, clearing the labels of the `rejected` crops.
+/// by `rule`, clearing the labels of the crops that `rejections` name.
 pub fn split(
     dir: &Path,
     rule: SplitRule,
     train: &Path,
     val: &Path,
-    rejected: &BTreeMap<String, String>,
+    rejections: &Rejections,
 ) -> Result<SplitCounts, LabelError> {
+    let (rejected, unmatched) = matches(&tracks_for(dir, rejections)?, rejections);
     let index = dir.join("index.csv");
     let text = std::fs::read_to_string(&index).map_err(|e| io_err(&index, e))?;
     let mut outs = [String::new(), String::new()];
-    let mut counts = SplitCounts::default();
+    let mut counts = SplitCounts {
+        unmatched,
+        ..SplitCounts::default()
+    };
     let mut prefixes = Vec::new();
     for out in [train, val] {
         std::fs::create_dir_all(out).map_err(|e| io_err(out, e))?;
@@ -148,8 +329,10 @@ mod tests {
             }
         }
         std::fs::write(rec.join("index.csv"), index).unwrap();
-        let rejected =
-            BTreeMap::from([("crops/s00002_f00001.png".to_owned(), "a horse".to_owned())]);
+        let rejected = Rejections {
+            by_file: BTreeMap::from([("crops/s00002_f00001.png".to_owned(), "a horse".into())]),
+            by_content: Vec::new(),
+        };
         let rule = SplitRule {
             every: 2,
             offset: 0,
@@ -161,7 +344,8 @@ mod tests {
             SplitCounts {
                 train: (6, 6),
                 val: (6, 5),
-                rejected: 1
+                rejected: 1,
+                unmatched: 0
             }
         );
         let val = std::fs::read_to_string(v.join("index.csv")).unwrap();
@@ -188,7 +372,7 @@ mod tests {
         let root = recording("rejected");
         let p = root.join("r.csv");
         std::fs::write(&p, "file,reason\na.png,a horse, not a person\n\nb.png,\n").unwrap();
-        let r = read_rejected(&p).unwrap();
+        let r = read_rejected(&p).unwrap().by_file;
         assert_eq!(r["a.png"], "a horse, not a person");
         assert_eq!(r.len(), 2);
         std::fs::write(&p, "name,reason\n").unwrap();
@@ -197,5 +381,97 @@ mod tests {
             .to_string()
             .contains("no column `file`"));
         let _ = std::fs::remove_dir_all(&root);
+    }
+
+    /// A recording of two tracks over frames 10..13: track 0 at x 0..40,
+    /// track 1 at x 100..140, its `tracks.csv` and `index.csv` (all
+    /// labelled); `first` numbers its sequences (another recording of the
+    /// same video numbers them differently).
+    fn two_tracks(rec: &Path, first: u32, shift: f64) {
+        std::fs::create_dir_all(rec).unwrap();
+        let mut tracks = String::from(
+            "file,sequence,frame,track_id,seq,capture_ns,class,box_x0,box_y0,box_x1,box_y1,\
+             frame_width,frame_height,context_file,foot_vx_px_s,foot_vy_px_s\n",
+        );
+        let mut index = String::from("file,sequence,frame,class,theta_image\n");
+        for (t, x) in [(0u32, 0.0), (1, 100.0)] {
+            let s = first + t;
+            for f in 0..3u32 {
+                let name = format!("crops/s{s:05}_f{f:05}.png");
+                let (x0, x1) = (x + shift, x + 40.0 + shift);
+                tracks.push_str(&format!(
+                    "{name},{s},{f},{t},{},0,person,{x0},0,{x1},100,640,480,,,\n",
+                    10 + f
+                ));
+                index.push_str(&format!("{name},{s},{f},person,0.5000\n"));
+            }
+        }
+        std::fs::write(rec.join("tracks.csv"), tracks).unwrap();
+        std::fs::write(rec.join("index.csv"), index).unwrap();
+    }
+
+    #[test]
+    fn a_list_by_content_carries_over_to_another_recording_of_the_video() {
+        let root = recording("by-content");
+        let (a, b) = (root.join("a"), root.join("b"));
+        two_tracks(&a, 0, 0.0);
+        // The second recording numbers its sequences from 5 and finds the
+        // boxes 3 px to the right.
+        two_tracks(&b, 5, 3.0);
+        let by_file = Rejections {
+            by_file: BTreeMap::from([
+                (
+                    "crops/s00001_f00001.png".to_owned(),
+                    "two people, one box".into(),
+                ),
+                ("crops/s00000_f00002.png".to_owned(), "a horse".into()),
+            ]),
+            by_content: Vec::new(),
+        };
+        let list = content_keys(&a, &by_file).unwrap();
+        let lines: Vec<&str> = list.lines().collect();
+        assert_eq!(lines[0], "seq,box_x0,box_y0,box_x1,box_y1,file,reason");
+        assert_eq!(lines.len(), 3, "{list}");
+        assert!(
+            list.contains("11,100.0,0.0,140.0,100.0,crops/s00001_f00001.png,two people, one box")
+        );
+        let p = root.join("keyed.csv");
+        std::fs::write(&p, &list).unwrap();
+        let keyed = read_rejected(&p).unwrap();
+        assert!(keyed.by_file.is_empty());
+        assert_eq!(keyed.by_content.len(), 2);
+        assert_eq!(keyed.by_content[1].reason, "two people, one box");
+        let rule = SplitRule {
+            every: 2,
+            offset: 1,
+        };
+        let c = split(&b, rule, &root.join("t"), &root.join("v"), &keyed).unwrap();
+        assert_eq!((c.rejected, c.unmatched), (2, 0));
+        let all = [root.join("t/index.csv"), root.join("v/index.csv")]
+            .map(|p| std::fs::read_to_string(p).unwrap())
+            .join("");
+        // The other recording's names for the same two crops.
+        assert!(all.contains("s00006_f00001.png,6,1,person,\n"), "{all}");
+        assert!(all.contains("s00005_f00002.png,5,2,person,\n"), "{all}");
+        assert_eq!(all.matches("person,0.5000").count(), 4, "{all}");
+        // A box of another place in the frame names nothing and is counted.
+        std::fs::write(
+            &p,
+            "seq,box_x0,box_y0,box_x1,box_y1,reason\n11,300,0,340,100,gone\n",
+        )
+        .unwrap();
+        let far = read_rejected(&p).unwrap();
+        let c = split(&b, rule, &root.join("t"), &root.join("v"), &far).unwrap();
+        assert_eq!((c.rejected, c.unmatched), (0, 1));
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn boxes_match_by_overlap() {
+        let a = [0.0, 0.0, 40.0, 100.0];
+        assert_eq!(iou(&a, &a), 1.0);
+        assert!((iou(&a, &[20.0, 0.0, 60.0, 100.0]) - 1.0 / 3.0).abs() < 1e-12);
+        assert_eq!(iou(&a, &[50.0, 0.0, 90.0, 100.0]), 0.0);
+        assert_eq!(iou(&[0.0; 4], &[0.0; 4]), 0.0);
     }
 }

@@ -95,6 +95,9 @@ pub struct TrackRow {
     pub time_s: Option<f64>,
     /// The tracker's id (when the file has it).
     pub track_id: Option<u64>,
+    /// The frame's `seq` on the source's timeline: for a video file, its
+    /// frame index (when the file has it).
+    pub seq: Option<u64>,
     /// The actor's class (when the file has it).
     pub class: String,
     /// Where the context crop lies in the frame: `[left, top, side]`,
@@ -192,6 +195,7 @@ pub fn read_tracks(path: &Path) -> Result<Vec<TrackRow>, LabelError> {
     let time = csv.col("capture_ns", "").ok();
     let optional = |name: &str| csv.col(name, "").ok();
     let (track_id, class) = (optional("track_id"), optional("class"));
+    let seq = optional("seq");
     let square = [
         optional("context_left"),
         optional("context_top"),
@@ -243,6 +247,7 @@ pub fn read_tracks(path: &Path) -> Result<Vec<TrackRow>, LabelError> {
                 .and_then(|k| get(k).parse::<u64>().ok())
                 .map(|ns| ns as f64 * 1e-9),
             track_id: track_id.and_then(|k| get(k).parse().ok()),
+            seq: seq.and_then(|k| get(k).parse().ok()),
             class: class.map(|k| get(k).to_owned()).unwrap_or_default(),
             context_square: match square {
                 [Some(l), Some(t), Some(s)] => {
@@ -457,6 +462,7 @@ pub(crate) mod tests {
                     foot_velocity: (frame > 0).then_some(v),
                     time_s: Some(0.1 * frame as f64),
                     track_id: Some(u64::from(sequence)),
+                    seq: Some(u64::from(frame)),
                     class: "person".into(),
                     context_square: None,
                 });

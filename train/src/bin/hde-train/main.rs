@@ -96,10 +96,18 @@ struct SplitArgs {
     /// See --every.
     #[arg(long, default_value_t = 0)]
     offset: u32,
-    /// Labels found wrong by eye (a CSV with a `file` column, e.g.
-    /// file,reason): cleared on both sides; repeat it for several lists.
+    /// Labels found wrong by eye: cleared on both sides; repeat it for
+    /// several lists. By what the crop shows
+    /// (seq,box_x0,box_y0,box_x1,box_y1,reason: the video's frame index and
+    /// the detector's box; any recording of the same video), or by file
+    /// (file,reason: this recording only).
     #[arg(long, value_name = "FILE")]
     reject: Vec<PathBuf>,
+    /// Also writes the labels that the --reject lists clear in this
+    /// recording as a list by content, which carries over to other
+    /// recordings of the same video.
+    #[arg(long, value_name = "FILE")]
+    save_rejected: Option<PathBuf>,
     /// Output folder of the training side.
     #[arg(long)]
     train: PathBuf,
@@ -267,7 +275,7 @@ fn gen(a: GenArgs) -> Result<()> {
 }
 
 fn split(a: SplitArgs) -> Result<()> {
-    use hde_train::split::{read_rejected, split, SplitRule};
+    use hde_train::split::{content_keys, read_rejected, split, Rejections, SplitRule};
     if a.every == 0 || a.offset >= a.every {
         bail!(
             "--offset {} must be below --every {} (which must be ≥ 1)",
@@ -275,9 +283,18 @@ fn split(a: SplitArgs) -> Result<()> {
             a.every
         );
     }
-    let mut rejected = std::collections::BTreeMap::new();
+    let mut rejected = Rejections::default();
     for p in &a.reject {
         rejected.extend(read_rejected(p)?);
+    }
+    if let Some(out) = &a.save_rejected {
+        let list = content_keys(&a.dir, &rejected)?;
+        std::fs::write(out, &list).with_context(|| format!("writing {}", out.display()))?;
+        eprintln!(
+            "{} rejected labels written by content to {}",
+            list.lines().count().saturating_sub(1),
+            out.display()
+        );
     }
     let rule = SplitRule {
         every: a.every,
@@ -295,6 +312,13 @@ fn split(a: SplitArgs) -> Result<()> {
         a.val.display(),
         c.rejected
     );
+    if c.unmatched > 0 {
+        eprintln!(
+            "warning: {} entries of the lists by content match no crop of this recording \
+             (its detector found other boxes there): check its labels by eye again",
+            c.unmatched
+        );
+    }
     Ok(())
 }
 

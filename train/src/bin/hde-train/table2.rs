@@ -35,8 +35,10 @@ pub(crate) struct RealTableArgs {
         default_value = "runs/real/ms-val,runs/real/s2d-val"
     )]
     val: Vec<PathBuf>,
-    /// The model trained on synthetic scenes that every run starts from.
-    #[arg(long, default_value = "models/heading-mobilenet-a025.onnx")]
+    /// The model trained on synthetic scenes that every run starts from
+    /// (the paper's "synthetic only" row; the bundled default has seen real
+    /// footage).
+    #[arg(long, default_value = "models/heading-mobilenet-a025-synthetic.onnx")]
     init: PathBuf,
     /// Iterations per fine-tune.
     #[arg(long, default_value_t = 600)]
