@@ -193,7 +193,7 @@ fn tracks_for(dir: &Path, rejections: &Rejections) -> Result<Vec<TrackRow>, Labe
         return Ok(Vec::new());
     }
     let rows = read_tracks(&dir.join("tracks.csv"))?;
-    if rows.iter().all(|r| r.seq.is_none()) {
+    if !rows.is_empty() && rows.iter().all(|r| r.seq.is_none()) {
         return Err(LabelError::Format {
             path: dir.join("tracks.csv"),
             line: 1,
@@ -463,6 +463,39 @@ mod tests {
         let far = read_rejected(&p).unwrap();
         let c = split(&b, rule, &root.join("t"), &root.join("v"), &far).unwrap();
         assert_eq!((c.rejected, c.unmatched), (0, 1));
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn a_list_by_content_needs_the_frames_indices() {
+        let root = recording("no-seq");
+        let rec = root.join("rec");
+        std::fs::create_dir_all(&rec).unwrap();
+        std::fs::write(
+            rec.join("tracks.csv"),
+            "file,sequence,frame,box_x0,box_y0,box_x1,box_y1,frame_width,frame_height,\
+             context_file,foot_vx_px_s,foot_vy_px_s\ncrops/s00000_f00000.png,0,0,0,0,40,100,640,480,,,\n",
+        )
+        .unwrap();
+        std::fs::write(
+            rec.join("index.csv"),
+            "file,sequence,frame,class,theta_image\ncrops/s00000_f00000.png,0,0,person,0.5\n",
+        )
+        .unwrap();
+        let keyed = Rejections {
+            by_file: BTreeMap::new(),
+            by_content: vec![ContentKey {
+                seq: 0,
+                bbox: [0.0, 0.0, 40.0, 100.0],
+                reason: "a horse".into(),
+            }],
+        };
+        let rule = SplitRule {
+            every: 2,
+            offset: 1,
+        };
+        let e = split(&rec, rule, &root.join("t"), &root.join("v"), &keyed).unwrap_err();
+        assert!(e.to_string().contains("no `seq` column"), "{e}");
         let _ = std::fs::remove_dir_all(&root);
     }
 
