@@ -4,9 +4,10 @@
 # through the pipeline (`hde run --record-tracks … --record-actors all`),
 # labels the crops with the pose teacher (and the walkers' motion where the
 # camera is fixed), and splits Market Street and Sports2D by track into the
-# real training and validation sets, clearing the labels found wrong by eye
-# (train/footage/*-rejected.csv, lists by content: they name a crop by its
-# frame and box, so they hold for any recording of the video).
+# real training and validation sets, holding out the tracks of
+# train/footage/*-val.csv and clearing the labels found wrong by eye
+# (train/footage/*-rejected.csv): lists by content, which name a crop by its
+# frame and box, so they hold for any recording of the video.
 #
 #   tools/real-data.sh [RUNS]          (default RUNS=runs)
 #
@@ -58,8 +59,12 @@ label "$RUNS/footage/market-street"                # a moving camera: no motion 
 label "$RUNS/footage/sports2d" --from-motion
 label "$RUNS/vtest-tracks" --from-motion
 
-"$TRAIN" split "$RUNS/footage/market-street" --every 4 --offset 0 \
+# The validation tracks are those of the recording the labels were checked
+# on (train/footage/*-val.csv, by content; made with --every 4 --offset 0
+# and --every 5 --offset 4 and --save-val), so every machine holds out the
+# same people.
+"$TRAIN" split "$RUNS/footage/market-street" --val-list train/footage/market-street-val.csv \
     --reject train/footage/market-street-rejected.csv \
     --train "$RUNS/real/ms-train-checked" --val "$RUNS/real/ms-val"
-"$TRAIN" split "$RUNS/footage/sports2d" --every 5 --offset 4 \
+"$TRAIN" split "$RUNS/footage/sports2d" --val-list train/footage/sports2d-val.csv \
     --train "$RUNS/real/s2d-train" --val "$RUNS/real/s2d-val"

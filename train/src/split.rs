@@ -15,7 +15,7 @@
 //! frame whose box overlaps its own by [`MATCH_IOU`], so the check made by
 //! eye once carries over. [`content_keys`] turns a by-file list into one.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Component, Path, PathBuf};
 
 use crate::label::{io_err, read_tracks, Csv, LabelError, TrackRow};
@@ -205,15 +205,11 @@ fn tracks_for(dir: &Path, rejections: &Rejections) -> Result<Vec<TrackRow>, Labe
     Ok(rows)
 }
 
-/// The labelled crops of the recording in `dir` that `rejections` name, as a
-/// list by content (`seq,box_x0,box_y0,box_x1,box_y1,file,reason`, the
-/// file for people), so that the check carries over to other recordings of
-/// the same video.
-pub fn content_keys(dir: &Path, rejections: &Rejections) -> Result<String, LabelError> {
-    let rows = read_tracks(&dir.join("tracks.csv"))?;
-    let (hit, _) = matches(&rows, rejections);
+/// `rows`' crops that `hit` names, as a list by content
+/// (`seq,box_x0,box_y0,box_x1,box_y1,file,reason`, the file for people).
+fn keyed_csv(rows: &[TrackRow], hit: &BTreeMap<String, String>) -> String {
     let mut out = format!("{CONTENT_COLUMNS},file,reason\n");
-    for r in &rows {
+    for r in rows {
         let (Some(reason), Some(seq)) = (hit.get(&r.file), r.seq) else {
             continue;
         };
@@ -223,19 +219,100 @@ pub fn content_keys(dir: &Path, rejections: &Rejections) -> Result<String, Label
             r.file
         ));
     }
-    Ok(out)
+    out
 }
 
-/// Splits `dir`'s `index.csv` into `train/index.csv` and `val/index.csv`
-/// by `rule`, clearing the labels of the crops that `rejections` name.
+/// The labelled crops of the recording in `dir` that `rejections` name, as a
+/// list by content, so that the check carries over to other recordings of
+/// the same video.
+pub fn content_keys(dir: &Path, rejections: &Rejections) -> Result<String, LabelError> {
+    let rows = read_tracks(&dir.join("tracks.csv"))?;
+    let (hit, _) = matches(&rows, rejections);
+    Ok(keyed_csv(&rows, &hit))
+}
+
+/// Which tracks a split holds out for validation.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Holdout {
+    /// Those with `sequence % every == offset`: this recording's numbering.
+    Every(SplitRule),
+    /// Those of which at least half the crops match a list by content (the
+    /// validation crops of an earlier recording of the same video,
+    /// [`validation_keys`]), so that another recording holds out the same
+    /// people.
+    Listed(Vec<ContentKey>),
+}
+
+impl From<SplitRule> for Holdout {
+    fn from(rule: SplitRule) -> Holdout {
+        Holdout::Every(rule)
+    }
+}
+
+/// The sequences of the recording in `dir` that a list sends to
+/// validation: those with at least half their crops on it.
+fn listed_sequences(dir: &Path, keys: &[ContentKey]) -> Result<BTreeSet<u32>, LabelError> {
+    let list = Rejections {
+        by_file: BTreeMap::new(),
+        by_content: keys.to_vec(),
+    };
+    let rows = tracks_for(dir, &list)?;
+    let (hit, _) = matches(&rows, &list);
+    let mut per: BTreeMap<u32, (usize, usize)> = BTreeMap::new();
+    for r in &rows {
+        let e = per.entry(r.sequence).or_default();
+        e.0 += 1;
+        e.1 += usize::from(hit.contains_key(&r.file));
+    }
+    Ok(per
+        .into_iter()
+        .filter(|(_, (n, m))| *m > 0 && 2 * m >= *n)
+        .map(|(s, _)| s)
+        .collect())
+}
+
+/// Every crop of the tracks that `holdout` sends to validation in the
+/// recording in `dir`, as a list by content: `--val-list` of a later
+/// split, on this recording or another of the same video.
+pub fn validation_keys(dir: &Path, holdout: &Holdout) -> Result<String, LabelError> {
+    let rows = read_tracks(&dir.join("tracks.csv"))?;
+    let listed = match holdout {
+        Holdout::Listed(keys) => Some(listed_sequences(dir, keys)?),
+        Holdout::Every(_) => None,
+    };
+    let hit = rows
+        .iter()
+        .filter(|r| is_validation(holdout, listed.as_ref(), r.sequence))
+        .map(|r| (r.file.clone(), "validation".to_owned()))
+        .collect();
+    Ok(keyed_csv(&rows, &hit))
+}
+
+/// Whether `sequence` is held out.
+fn is_validation(holdout: &Holdout, listed: Option<&BTreeSet<u32>>, sequence: u32) -> bool {
+    match (holdout, listed) {
+        (Holdout::Every(rule), _) => sequence % rule.every.max(1) == rule.offset,
+        (Holdout::Listed(_), Some(set)) => set.contains(&sequence),
+        (Holdout::Listed(_), None) => false,
+    }
+}
+
+/// Splits `dir`'s `index.csv` into `train/index.csv` and `val/index.csv`,
+/// holding out the tracks that `holdout` names, clearing the labels of the
+/// crops that `rejections` name.
 pub fn split(
     dir: &Path,
-    rule: SplitRule,
+    holdout: impl Into<Holdout>,
     train: &Path,
     val: &Path,
     rejections: &Rejections,
 ) -> Result<SplitCounts, LabelError> {
+    let holdout = holdout.into();
     let (rejected, unmatched) = matches(&tracks_for(dir, rejections)?, rejections);
+    let listed = match &holdout {
+        Holdout::Listed(keys) => Some(listed_sequences(dir, keys)?),
+        Holdout::Every(_) => None,
+    };
     let index = dir.join("index.csv");
     let text = std::fs::read_to_string(&index).map_err(|e| io_err(&index, e))?;
     let mut outs = [String::new(), String::new()];
@@ -274,7 +351,7 @@ pub fn split(
             f[4].clear();
             counts.rejected += 1;
         }
-        let side = usize::from(sequence % rule.every.max(1) == rule.offset);
+        let side = usize::from(is_validation(&holdout, listed.as_ref(), sequence));
         let c = if side == 1 {
             &mut counts.val
         } else {
@@ -463,6 +540,40 @@ mod tests {
         let far = read_rejected(&p).unwrap();
         let c = split(&b, rule, &root.join("t"), &root.join("v"), &far).unwrap();
         assert_eq!((c.rejected, c.unmatched), (0, 1));
+        let _ = std::fs::remove_dir_all(&root);
+    }
+
+    #[test]
+    fn a_list_of_validation_crops_holds_out_the_same_tracks_in_another_recording() {
+        let root = recording("val-list");
+        let (a, b) = (root.join("a"), root.join("b"));
+        two_tracks(&a, 0, 0.0);
+        two_tracks(&b, 5, 3.0);
+        // Recording a holds out its sequence 1 (the track at x 100..140).
+        let rule = SplitRule {
+            every: 2,
+            offset: 1,
+        };
+        let list = validation_keys(&a, &Holdout::Every(rule)).unwrap();
+        assert_eq!(list.lines().count(), 4, "{list}");
+        let p = root.join("val.csv");
+        std::fs::write(&p, &list).unwrap();
+        let keys = read_rejected(&p).unwrap().by_content;
+        // Recording b numbers that track 6: the rule would hold out 5.
+        let none = Rejections::default();
+        let (t, v) = (root.join("t"), root.join("v"));
+        let c = split(&b, Holdout::Listed(keys.clone()), &t, &v, &none).unwrap();
+        assert_eq!((c.train, c.val), ((3, 3), (3, 3)));
+        let val = std::fs::read_to_string(v.join("index.csv")).unwrap();
+        assert!(val.contains("s00006_f00000.png,6,0"), "{val}");
+        assert!(!val.contains("s00005_"), "{val}");
+        // The list of b's validation side is a's, in b's names.
+        let again = validation_keys(&b, &Holdout::Listed(keys)).unwrap();
+        assert!(
+            again.contains("crops/s00006_f00002.png,validation"),
+            "{again}"
+        );
+        assert_eq!(again.lines().count(), 4);
         let _ = std::fs::remove_dir_all(&root);
     }
 

@@ -108,6 +108,15 @@ struct SplitArgs {
     /// recordings of the same video.
     #[arg(long, value_name = "FILE")]
     save_rejected: Option<PathBuf>,
+    /// Holds out the tracks of which at least half the crops are in FILE
+    /// (a list by content, as --save-val writes it) instead of --every
+    /// and --offset: the same people as an earlier recording of the video.
+    #[arg(long, value_name = "FILE")]
+    val_list: Option<PathBuf>,
+    /// Also writes every crop of the validation side as a list by content
+    /// (for --val-list).
+    #[arg(long, value_name = "FILE")]
+    save_val: Option<PathBuf>,
     /// Output folder of the training side.
     #[arg(long)]
     train: PathBuf,
@@ -275,7 +284,9 @@ fn gen(a: GenArgs) -> Result<()> {
 }
 
 fn split(a: SplitArgs) -> Result<()> {
-    use hde_train::split::{content_keys, read_rejected, split, Rejections, SplitRule};
+    use hde_train::split::{
+        content_keys, read_rejected, split, validation_keys, Holdout, Rejections, SplitRule,
+    };
     if a.every == 0 || a.offset >= a.every {
         bail!(
             "--offset {} must be below --every {} (which must be ≥ 1)",
@@ -296,11 +307,33 @@ fn split(a: SplitArgs) -> Result<()> {
             out.display()
         );
     }
-    let rule = SplitRule {
-        every: a.every,
-        offset: a.offset,
+    let holdout = match &a.val_list {
+        None => Holdout::Every(SplitRule {
+            every: a.every,
+            offset: a.offset,
+        }),
+        Some(p) => {
+            let list = read_rejected(p)?;
+            if list.by_content.is_empty() || !list.by_file.is_empty() {
+                bail!(
+                    "--val-list {}: expected a list by content (seq,box_x0,box_y0,box_x1,box_y1,…), \
+                     as --save-val writes it",
+                    p.display()
+                );
+            }
+            Holdout::Listed(list.by_content)
+        }
     };
-    let c = split(&a.dir, rule, &a.train, &a.val, &rejected)?;
+    if let Some(out) = &a.save_val {
+        let list = validation_keys(&a.dir, &holdout)?;
+        std::fs::write(out, &list).with_context(|| format!("writing {}", out.display()))?;
+        eprintln!(
+            "{} validation crops written by content to {}",
+            list.lines().count().saturating_sub(1),
+            out.display()
+        );
+    }
+    let c = split(&a.dir, holdout, &a.train, &a.val, &rejected)?;
     eprintln!(
         "{}: training {} crops ({} labelled) in {}, validation {} crops ({} labelled) in {}; {} labels rejected",
         a.dir.display(),
