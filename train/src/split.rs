@@ -487,14 +487,20 @@ mod tests {
         std::fs::write(rec.join("index.csv"), index).unwrap();
     }
 
-    #[test]
-    fn a_list_by_content_carries_over_to_another_recording_of_the_video() {
-        let root = recording("by-content");
+    /// Two recordings of one video under a scratch root: `a` as
+    /// [`two_tracks`] writes it, `b` numbering its sequences from 5 and
+    /// finding the boxes 3 px to the right.
+    fn two_recordings(name: &str) -> (PathBuf, PathBuf, PathBuf) {
+        let root = recording(name);
         let (a, b) = (root.join("a"), root.join("b"));
         two_tracks(&a, 0, 0.0);
-        // The second recording numbers its sequences from 5 and finds the
-        // boxes 3 px to the right.
         two_tracks(&b, 5, 3.0);
+        (root, a, b)
+    }
+
+    #[test]
+    fn a_list_by_content_carries_over_to_another_recording_of_the_video() {
+        let (root, a, b) = two_recordings("by-content");
         let by_file = Rejections {
             by_file: BTreeMap::from([
                 (
@@ -545,10 +551,7 @@ mod tests {
 
     #[test]
     fn a_list_of_validation_crops_holds_out_the_same_tracks_in_another_recording() {
-        let root = recording("val-list");
-        let (a, b) = (root.join("a"), root.join("b"));
-        two_tracks(&a, 0, 0.0);
-        two_tracks(&b, 5, 3.0);
+        let (root, a, b) = two_recordings("val-list");
         // Recording a holds out its sequence 1 (the track at x 100..140).
         let rule = SplitRule {
             every: 2,

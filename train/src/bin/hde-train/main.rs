@@ -299,13 +299,7 @@ fn split(a: SplitArgs) -> Result<()> {
         rejected.extend(read_rejected(p)?);
     }
     if let Some(out) = &a.save_rejected {
-        let list = content_keys(&a.dir, &rejected)?;
-        std::fs::write(out, &list).with_context(|| format!("writing {}", out.display()))?;
-        eprintln!(
-            "{} rejected labels written by content to {}",
-            list.lines().count().saturating_sub(1),
-            out.display()
-        );
+        save_list(out, &content_keys(&a.dir, &rejected)?, "rejected labels")?;
     }
     let holdout = match &a.val_list {
         None => Holdout::Every(SplitRule {
@@ -325,13 +319,7 @@ fn split(a: SplitArgs) -> Result<()> {
         }
     };
     if let Some(out) = &a.save_val {
-        let list = validation_keys(&a.dir, &holdout)?;
-        std::fs::write(out, &list).with_context(|| format!("writing {}", out.display()))?;
-        eprintln!(
-            "{} validation crops written by content to {}",
-            list.lines().count().saturating_sub(1),
-            out.display()
-        );
+        save_list(out, &validation_keys(&a.dir, &holdout)?, "validation crops")?;
     }
     let c = split(&a.dir, holdout, &a.train, &a.val, &rejected)?;
     eprintln!(
@@ -352,6 +340,18 @@ fn split(a: SplitArgs) -> Result<()> {
             c.unmatched
         );
     }
+    Ok(())
+}
+
+/// Writes a list by content (a CSV with a header) and says how many `what`
+/// it holds.
+fn save_list(out: &Path, list: &str, what: &str) -> Result<()> {
+    std::fs::write(out, list).with_context(|| format!("writing {}", out.display()))?;
+    eprintln!(
+        "{} {what} written by content to {}",
+        list.lines().count().saturating_sub(1),
+        out.display()
+    );
     Ok(())
 }
 
