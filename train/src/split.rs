@@ -18,6 +18,8 @@
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Component, Path, PathBuf};
 
+use hde_vision::detection::iou;
+
 use crate::label::{io_err, read_tracks, Csv, LabelError, TrackRow};
 
 /// Which sequences go to validation: those with `sequence % every ==
@@ -79,11 +81,6 @@ impl Rejections {
         self.by_file.extend(other.by_file);
         self.by_content.extend(other.by_content);
     }
-
-    /// Whether no list named anything.
-    pub fn is_empty(&self) -> bool {
-        self.by_file.is_empty() && self.by_content.is_empty()
-    }
 }
 
 /// Reads a list of rejected labels: by content when its header has the
@@ -143,59 +140,58 @@ pub fn read_rejected(path: &Path) -> Result<Rejections, LabelError> {
     Ok(out)
 }
 
-/// Intersection over union of two boxes `[x0, y0, x1, y1]`.
-fn iou(a: &[f64; 4], b: &[f64; 4]) -> f64 {
-    let w = (a[2].min(b[2]) - a[0].max(b[0])).max(0.0);
-    let h = (a[3].min(b[3]) - a[1].max(b[1])).max(0.0);
-    let inter = w * h;
-    let area = |r: &[f64; 4]| (r[2] - r[0]).max(0.0) * (r[3] - r[1]).max(0.0);
-    let union = area(a) + area(b) - inter;
-    if union > 0.0 {
-        inter / union
-    } else {
-        0.0
+/// For each crop of `rows` that an entry of `keys` names, the entry's
+/// index, and how many entries named no crop. A crop matches the entry of
+/// its frame whose box overlaps its own most, if that is ≥ [`MATCH_IOU`]
+/// (`hde_vision::detection::iou`, the detector's own).
+fn content_hits<'a>(
+    rows: &'a [TrackRow],
+    keys: &[ContentKey],
+) -> (BTreeMap<&'a str, usize>, usize) {
+    let mut by_seq: BTreeMap<u64, Vec<usize>> = BTreeMap::new();
+    for (k, key) in keys.iter().enumerate() {
+        by_seq.entry(key.seq).or_default().push(k);
     }
-}
-
-/// The crop files of `rows` that `rejections` name, each with its reason,
-/// and how many entries by content named none of them. A crop matches the
-/// entry of its frame with the largest overlap, if that is ≥ [`MATCH_IOU`].
-fn matches(rows: &[TrackRow], rejections: &Rejections) -> (BTreeMap<String, String>, usize) {
-    let mut hit = rejections.by_file.clone();
-    let mut used = vec![false; rejections.by_content.len()];
-    if !rejections.by_content.is_empty() {
-        let mut by_seq: BTreeMap<u64, Vec<usize>> = BTreeMap::new();
-        for (k, key) in rejections.by_content.iter().enumerate() {
-            by_seq.entry(key.seq).or_default().push(k);
-        }
-        for r in rows {
-            let Some(keys) = r.seq.and_then(|s| by_seq.get(&s)) else {
-                continue;
-            };
-            let best = keys
-                .iter()
-                .map(|&k| (k, iou(&r.bbox, &rejections.by_content[k].bbox)))
-                .max_by(|a, b| a.1.total_cmp(&b.1));
-            if let Some((k, _)) = best.filter(|(_, o)| *o >= MATCH_IOU) {
-                used[k] = true;
-                hit.entry(r.file.clone())
-                    .or_insert_with(|| rejections.by_content[k].reason.clone());
-            }
+    let boxed = |b: &[f64; 4]| b.map(|v| v as f32);
+    let mut hits = BTreeMap::new();
+    let mut used = vec![false; keys.len()];
+    for r in rows {
+        let Some(candidates) = r.seq.and_then(|s| by_seq.get(&s)) else {
+            continue;
+        };
+        let best = candidates
+            .iter()
+            .map(|&k| (k, iou(&boxed(&r.bbox), &boxed(&keys[k].bbox))))
+            .max_by(|a, b| a.1.total_cmp(&b.1));
+        if let Some((k, _)) = best.filter(|(_, o)| f64::from(*o) >= MATCH_IOU) {
+            used[k] = true;
+            hits.insert(r.file.as_str(), k);
         }
     }
-    (hit, used.iter().filter(|u| !**u).count())
+    (hits, used.iter().filter(|u| !**u).count())
 }
 
-/// The recording's `tracks.csv`, needed only when a list names crops by
-/// content.
-fn tracks_for(dir: &Path, rejections: &Rejections) -> Result<Vec<TrackRow>, LabelError> {
-    if rejections.by_content.is_empty() {
-        return Ok(Vec::new());
+/// The crop files that `rejections` name among `rows` (by file, then by
+/// content), each with its reason, and how many entries by content named
+/// no crop.
+fn rejected_files(rows: &[TrackRow], rejections: &Rejections) -> (BTreeMap<String, String>, usize) {
+    let (hits, unmatched) = content_hits(rows, &rejections.by_content);
+    let mut out = rejections.by_file.clone();
+    for (file, k) in hits {
+        out.entry(file.to_owned())
+            .or_insert_with(|| rejections.by_content[k].reason.clone());
     }
-    let rows = read_tracks(&dir.join("tracks.csv"))?;
+    (out, unmatched)
+}
+
+/// The recording's `tracks.csv`, for a list by content: refused when its
+/// rows have no frame index to match on.
+fn keyed_tracks(dir: &Path) -> Result<Vec<TrackRow>, LabelError> {
+    let path = dir.join("tracks.csv");
+    let rows = read_tracks(&path)?;
     if !rows.is_empty() && rows.iter().all(|r| r.seq.is_none()) {
         return Err(LabelError::Format {
-            path: dir.join("tracks.csv"),
+            path,
             line: 1,
             message: "no `seq` column: a list by content needs the frames' indices \
                       (record again with this version of hde)"
@@ -226,8 +222,8 @@ fn keyed_csv(rows: &[TrackRow], hit: &BTreeMap<String, String>) -> String {
 /// list by content, so that the check carries over to other recordings of
 /// the same video.
 pub fn content_keys(dir: &Path, rejections: &Rejections) -> Result<String, LabelError> {
-    let rows = read_tracks(&dir.join("tracks.csv"))?;
-    let (hit, _) = matches(&rows, rejections);
+    let rows = keyed_tracks(dir)?;
+    let (hit, _) = rejected_files(&rows, rejections);
     Ok(keyed_csv(&rows, &hit))
 }
 
@@ -249,52 +245,59 @@ impl From<SplitRule> for Holdout {
     }
 }
 
-/// The sequences of the recording in `dir` that a list sends to
-/// validation: those with at least half their crops on it.
-fn listed_sequences(dir: &Path, keys: &[ContentKey]) -> Result<BTreeSet<u32>, LabelError> {
-    let list = Rejections {
-        by_file: BTreeMap::new(),
-        by_content: keys.to_vec(),
-    };
-    let rows = tracks_for(dir, &list)?;
-    let (hit, _) = matches(&rows, &list);
-    let mut per: BTreeMap<u32, (usize, usize)> = BTreeMap::new();
-    for r in &rows {
-        let e = per.entry(r.sequence).or_default();
-        e.0 += 1;
-        e.1 += usize::from(hit.contains_key(&r.file));
+/// A [`Holdout`] resolved on one recording.
+enum HeldOut {
+    /// By the rule, on any sequence number.
+    Every(SplitRule),
+    /// These sequences.
+    Sequences(BTreeSet<u32>),
+}
+
+impl HeldOut {
+    /// Resolves `holdout` on the recording of `rows` (its `tracks.csv`;
+    /// read only for a list): a list holds out the sequences with at least
+    /// half their crops on it.
+    fn new(holdout: &Holdout, rows: &[TrackRow]) -> HeldOut {
+        let keys = match holdout {
+            Holdout::Every(rule) => return HeldOut::Every(*rule),
+            Holdout::Listed(keys) => keys,
+        };
+        let (hits, _) = content_hits(rows, keys);
+        let mut per: BTreeMap<u32, (usize, usize)> = BTreeMap::new();
+        for r in rows {
+            let e = per.entry(r.sequence).or_default();
+            e.0 += 1;
+            e.1 += usize::from(hits.contains_key(r.file.as_str()));
+        }
+        HeldOut::Sequences(
+            per.into_iter()
+                .filter(|(_, (n, m))| *m > 0 && 2 * m >= *n)
+                .map(|(s, _)| s)
+                .collect(),
+        )
     }
-    Ok(per
-        .into_iter()
-        .filter(|(_, (n, m))| *m > 0 && 2 * m >= *n)
-        .map(|(s, _)| s)
-        .collect())
+
+    /// Whether `sequence` is held out.
+    fn contains(&self, sequence: u32) -> bool {
+        match self {
+            HeldOut::Every(rule) => sequence % rule.every.max(1) == rule.offset,
+            HeldOut::Sequences(set) => set.contains(&sequence),
+        }
+    }
 }
 
 /// Every crop of the tracks that `holdout` sends to validation in the
 /// recording in `dir`, as a list by content: `--val-list` of a later
 /// split, on this recording or another of the same video.
 pub fn validation_keys(dir: &Path, holdout: &Holdout) -> Result<String, LabelError> {
-    let rows = read_tracks(&dir.join("tracks.csv"))?;
-    let listed = match holdout {
-        Holdout::Listed(keys) => Some(listed_sequences(dir, keys)?),
-        Holdout::Every(_) => None,
-    };
+    let rows = keyed_tracks(dir)?;
+    let held = HeldOut::new(holdout, &rows);
     let hit = rows
         .iter()
-        .filter(|r| is_validation(holdout, listed.as_ref(), r.sequence))
+        .filter(|r| held.contains(r.sequence))
         .map(|r| (r.file.clone(), "validation".to_owned()))
         .collect();
     Ok(keyed_csv(&rows, &hit))
-}
-
-/// Whether `sequence` is held out.
-fn is_validation(holdout: &Holdout, listed: Option<&BTreeSet<u32>>, sequence: u32) -> bool {
-    match (holdout, listed) {
-        (Holdout::Every(rule), _) => sequence % rule.every.max(1) == rule.offset,
-        (Holdout::Listed(_), Some(set)) => set.contains(&sequence),
-        (Holdout::Listed(_), None) => false,
-    }
 }
 
 /// Splits `dir`'s `index.csv` into `train/index.csv` and `val/index.csv`,
@@ -308,11 +311,15 @@ pub fn split(
     rejections: &Rejections,
 ) -> Result<SplitCounts, LabelError> {
     let holdout = holdout.into();
-    let (rejected, unmatched) = matches(&tracks_for(dir, rejections)?, rejections);
-    let listed = match &holdout {
-        Holdout::Listed(keys) => Some(listed_sequences(dir, keys)?),
-        Holdout::Every(_) => None,
+    // tracks.csv is read once, and only when a list by content needs it.
+    let by_content = !rejections.by_content.is_empty() || matches!(holdout, Holdout::Listed(_));
+    let rows = if by_content {
+        keyed_tracks(dir)?
+    } else {
+        Vec::new()
     };
+    let (rejected, unmatched) = rejected_files(&rows, rejections);
+    let held = HeldOut::new(&holdout, &rows);
     let index = dir.join("index.csv");
     let text = std::fs::read_to_string(&index).map_err(|e| io_err(&index, e))?;
     let mut outs = [String::new(), String::new()];
@@ -351,7 +358,7 @@ pub fn split(
             f[4].clear();
             counts.rejected += 1;
         }
-        let side = usize::from(is_validation(&holdout, listed.as_ref(), sequence));
+        let side = usize::from(held.contains(sequence));
         let c = if side == 1 {
             &mut counts.val
         } else {
@@ -610,15 +617,11 @@ mod tests {
         };
         let e = split(&rec, rule, &root.join("t"), &root.join("v"), &keyed).unwrap_err();
         assert!(e.to_string().contains("no `seq` column"), "{e}");
+        // Nor is a list by content written from such a recording.
+        let e = content_keys(&rec, &keyed).unwrap_err();
+        assert!(e.to_string().contains("no `seq` column"), "{e}");
+        let e = validation_keys(&rec, &Holdout::Every(rule)).unwrap_err();
+        assert!(e.to_string().contains("no `seq` column"), "{e}");
         let _ = std::fs::remove_dir_all(&root);
-    }
-
-    #[test]
-    fn boxes_match_by_overlap() {
-        let a = [0.0, 0.0, 40.0, 100.0];
-        assert_eq!(iou(&a, &a), 1.0);
-        assert!((iou(&a, &[20.0, 0.0, 60.0, 100.0]) - 1.0 / 3.0).abs() < 1e-12);
-        assert_eq!(iou(&a, &[50.0, 0.0, 90.0, 100.0]), 0.0);
-        assert_eq!(iou(&[0.0; 4], &[0.0; 4]), 0.0);
     }
 }

@@ -363,6 +363,15 @@ mod tests {
     use super::*;
 
     #[test]
+    fn iou_of_known_boxes() {
+        let a = [0.0, 0.0, 40.0, 100.0];
+        assert_eq!(iou(&a, &a), 1.0);
+        assert!((iou(&a, &[20.0, 0.0, 60.0, 100.0]) - 1.0 / 3.0).abs() < 1e-6);
+        assert_eq!(iou(&a, &[50.0, 0.0, 90.0, 100.0]), 0.0);
+        assert_eq!(iou(&[0.0; 4], &[0.0; 4]), 0.0);
+    }
+
+    #[test]
     fn the_open_images_graph_has_1917_anchors() {
         let a = anchors(&AnchorOptions::default());
         assert_eq!(a.len(), 1917);
