@@ -6,7 +6,8 @@
 //! retrained model that forgets to update its card
 //! (`models/heading-mobilenet-a025.md` for the default,
 //! `models/heading-mobilenet-a025-synthetic.md` for the synthetic-only model
-//! it was fine-tuned from) fails here, and so does a generator change that
+//! it was fine-tuned from, `models/heading-mobilenet-a025-vtest.md` for the
+//! vtest fine-tune) fails here, and so does a generator change that
 //! moves the test set under the cards.
 
 // Test code: a panic on what it set up itself is its error report.
@@ -21,7 +22,7 @@ type Row = (usize, usize, usize, f64);
 
 /// Each model's file in `models/` and its card's table, rows all, person,
 /// car.
-const CARDS: [(&str, [Row; 3]); 2] = [
+const CARDS: [(&str, [Row; 3]); 3] = [
     (
         hde_model::paths::DEFAULT_MODEL,
         [
@@ -36,6 +37,14 @@ const CARDS: [(&str, [Row; 3]); 2] = [
             (480, 434, 462, 0.0652),
             (240, 198, 225, 0.0942),
             (240, 236, 237, 0.0362),
+        ],
+    ),
+    (
+        "heading-mobilenet-a025-vtest.onnx",
+        [
+            (480, 395, 440, 0.1073),
+            (240, 164, 203, 0.1742),
+            (240, 231, 237, 0.0404),
         ],
     ),
 ];
