@@ -131,6 +131,26 @@ impl HeadingNet {
         }
     }
 
+    /// The same network with the stem and the first `blocks` of the
+    /// [`BLOCKS`] keeping the weights they have (no gradient reaches them;
+    /// their batch norms still follow `with_frozen_statistics` or not): for
+    /// fine-tuning on few labels, only the later layers adapt. `blocks` above
+    /// the network's count freezes every block.
+    pub fn with_frozen_layers(self, blocks: usize) -> HeadingNet {
+        HeadingNet {
+            stem: self.stem.no_grad(),
+            blocks: self
+                .blocks
+                .into_iter()
+                .enumerate()
+                .map(|(i, b)| if i < blocks { b.no_grad() } else { b })
+                .collect(),
+            head: self.head,
+            pool: self.pool,
+            fc: self.fc,
+        }
+    }
+
     /// `[N, 3, 192, 192]` normalised crops → `[N, 2]` `(cos θ, sin θ)`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
         let mut x = self.stem.forward(x);

@@ -75,6 +75,11 @@ pub struct TrainConfig {
     /// ([`Augment::with_box_jitter`]: shift, zoom, an occluding patch).
     #[serde(default)]
     pub augment_box: bool,
+    /// The stem and the first this many of the 10 depthwise-separable
+    /// blocks keep their initial weights ([`HeadingNet::with_frozen_layers`];
+    /// 0: every layer trains). For fine-tuning from `init`.
+    #[serde(default)]
+    pub freeze_blocks: usize,
 }
 
 impl Default for TrainConfig {
@@ -98,6 +103,7 @@ impl Default for TrainConfig {
             mix: Vec::new(),
             augment_real: false,
             augment_box: false,
+            freeze_blocks: 0,
         }
     }
 }
@@ -234,6 +240,21 @@ impl Trainer {
     /// run starts from `config.init`'s weights if it names a file.
     pub fn new(config: TrainConfig, checkpoint: Option<&Path>) -> Result<Trainer, TrainError> {
         config.continuity_kind()?;
+        if config.freeze_blocks > crate::net::BLOCKS.len() {
+            return Err(TrainError::Config(format!(
+                "freeze_blocks = {} but the network has {} blocks: give 0 to {} (--freeze-blocks)",
+                config.freeze_blocks,
+                crate::net::BLOCKS.len(),
+                crate::net::BLOCKS.len()
+            )));
+        }
+        if config.freeze_blocks > 0 && config.init.is_none() {
+            return Err(TrainError::Config(
+                "freeze_blocks keeps the first layers' initial weights, but there is no init: \
+                 give --init MODEL (random layers would stay random)"
+                    .into(),
+            ));
+        }
         let device = Device::default().autodiff();
         let ck = |p: &Path, e: String| TrainError::Checkpoint {
             path: p.to_owned(),
@@ -267,6 +288,9 @@ impl Trainer {
         }
         if config.freeze_batch_norm {
             model = model.with_frozen_statistics();
+        }
+        if config.freeze_blocks > 0 {
+            model = model.with_frozen_layers(config.freeze_blocks);
         }
         Ok(Trainer {
             config,

@@ -373,6 +373,57 @@ fn fine_tuning_with_frozen_batch_norm_trains_the_network_it_exports() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+#[test]
+fn frozen_blocks_keep_their_initial_weights_and_the_rest_trains() {
+    let _burn = burn_lock();
+    let model = model_with_statistics(17);
+    let dir = tmp("freeze-blocks");
+    let init = dir.join("init.onnx");
+    hde_train::export::export(&model, Graph::Plain, &init).unwrap();
+    let config = TrainConfig {
+        freeze_blocks: 4,
+        init: Some(init.clone()),
+        ..smoke_config(3)
+    };
+    let mut t = Trainer::new(config, None).unwrap();
+    let kept = [
+        "stem.conv.weight",
+        "blocks.0.depthwise.conv.weight",
+        "blocks.3.pointwise.bn.gamma",
+    ];
+    let trained = [
+        "blocks.4.depthwise.conv.weight",
+        "head.conv.weight",
+        "fc.weight",
+    ];
+    let before: Vec<Vec<f32>> = kept
+        .iter()
+        .chain(&trained)
+        .map(|n| parameter(&t.model, n))
+        .collect();
+    t.run(&tiny_data(100), &tiny_data(200), None, |_, _, _| {}, |_| {})
+        .unwrap();
+    for (name, was) in kept.iter().chain(&trained).zip(&before) {
+        let moved = max_diff(&parameter(&t.model, name), was);
+        if kept.contains(name) {
+            assert_eq!(moved, 0.0, "{name} moved by {moved}");
+        } else {
+            assert!(moved > 1e-6, "{name} did not train");
+        }
+    }
+    // More blocks than the network has, or nothing to keep, is refused.
+    for (blocks, init, word) in [(11, Some(init), "10 blocks"), (2, None, "--init")] {
+        let config = TrainConfig {
+            freeze_blocks: blocks,
+            init,
+            ..smoke_config(1)
+        };
+        let err = Trainer::new(config, None).err().expect("refused");
+        assert!(err.to_string().contains(word), "{err}");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
 fn tiny_data(seed: u64) -> Dataset {
     Dataset::synthetic(
         &SyntheticSpec {

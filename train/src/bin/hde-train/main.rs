@@ -231,6 +231,11 @@ struct TrainArgs {
     /// nothing turns). Against learning real crops by heart.
     #[arg(long)]
     augment_box: bool,
+    /// Keep the initial weights of the stem and the first K of the 10
+    /// depthwise-separable blocks: only the later layers fine-tune (fewer
+    /// weights to learn a few hundred real labels by heart). 0: all train.
+    #[arg(long, value_name = "K", default_value_t = 0, requires = "init")]
+    freeze_blocks: usize,
     /// Draw each labeled crop's class first, uniformly over the classes in
     /// the data, then a crop of that class: cars are seen as often as
     /// persons even when most crops are persons.
@@ -429,6 +434,7 @@ fn train(a: TrainArgs) -> Result<()> {
         mix: a.mix.clone(),
         augment_real: a.augment_real,
         augment_box: a.augment_box,
+        freeze_blocks: a.freeze_blocks,
         ..TrainConfig::default()
     };
     if !a.mix.is_empty() && a.mix.len() != a.data.len() {
