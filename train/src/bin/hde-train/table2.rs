@@ -52,6 +52,10 @@ pub(crate) struct RealTableArgs {
     /// Seed (the same for every run).
     #[arg(long, default_value_t = 1)]
     seed: u64,
+    /// Keep the --init weights of the stem and the first K blocks in every
+    /// fine-tune (as `train --freeze-blocks`).
+    #[arg(long, value_name = "K", default_value_t = 0)]
+    freeze_blocks: usize,
     /// Report to (re)write; its text outside the results markers is kept.
     #[arg(long, default_value = "train/REPORT.md")]
     report: PathBuf,
@@ -69,9 +73,13 @@ impl RealTableArgs {
                 .join(",")
         };
         let mix: Vec<String> = self.mix.iter().map(f64::to_string).collect();
+        let freeze = match self.freeze_blocks {
+            0 => String::new(),
+            k => format!(" --freeze-blocks {k}"),
+        };
         format!(
             "hde-train experiment real-table --synthetic {} --real {} --mix {} --val {} --init {} \
-             --iterations {} --few {} --lr {} --seed {}",
+             --iterations {} --few {} --lr {} --seed {}{freeze}",
             list(&self.synthetic),
             list(&self.real),
             mix.join(","),
@@ -116,6 +124,7 @@ pub(crate) fn run(a: RealTableArgs) -> Result<()> {
         augment_real: true,
         mix: a.mix.clone(),
         checkpoint_every: 100,
+        freeze_blocks: a.freeze_blocks,
         ..TrainConfig::default()
     };
     eprintln!(
