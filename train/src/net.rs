@@ -134,9 +134,12 @@ impl HeadingNet {
     /// The same network with the stem and the first `blocks` of the
     /// [`BLOCKS`] keeping the weights they have (no gradient reaches them;
     /// their batch norms still follow `with_frozen_statistics` or not): for
-    /// fine-tuning on few labels, only the later layers adapt. `blocks` above
-    /// the network's count freezes every block.
+    /// fine-tuning on few labels, only the later layers adapt. 0 changes
+    /// nothing; above the network's count every block is kept.
     pub fn with_frozen_layers(self, blocks: usize) -> HeadingNet {
+        if blocks == 0 {
+            return self;
+        }
         HeadingNet {
             stem: self.stem.no_grad(),
             blocks: self

@@ -289,9 +289,7 @@ impl Trainer {
         if config.freeze_batch_norm {
             model = model.with_frozen_statistics();
         }
-        if config.freeze_blocks > 0 {
-            model = model.with_frozen_layers(config.freeze_blocks);
-        }
+        model = model.with_frozen_layers(config.freeze_blocks);
         Ok(Trainer {
             config,
             model,

@@ -412,7 +412,7 @@ fn frozen_blocks_keep_their_initial_weights_and_the_rest_trains() {
         }
     }
     // More blocks than the network has, or nothing to keep, is refused.
-    for (blocks, init, word) in [(11, Some(init), "10 blocks"), (2, None, "--init")] {
+    for (blocks, init, word) in [(11, Some(init.clone()), "10 blocks"), (2, None, "--init")] {
         let config = TrainConfig {
             freeze_blocks: blocks,
             init,
@@ -421,6 +421,16 @@ fn frozen_blocks_keep_their_initial_weights_and_the_rest_trains() {
         let err = Trainer::new(config, None).err().expect("refused");
         assert!(err.to_string().contains(word), "{err}");
     }
+    // 0 keeps nothing: the stem trains too.
+    let config = TrainConfig {
+        init: Some(init),
+        ..smoke_config(1)
+    };
+    let mut t = Trainer::new(config, None).unwrap();
+    let stem = parameter(&t.model, "stem.conv.weight");
+    t.run(&tiny_data(100), &tiny_data(200), None, |_, _, _| {}, |_| {})
+        .unwrap();
+    assert!(max_diff(&parameter(&t.model, "stem.conv.weight"), &stem) > 1e-6);
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
