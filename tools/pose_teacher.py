@@ -84,6 +84,12 @@ Output line per input line:
                   "right_hip": v},                  (sigmoid of the logits)
    "mirror_forward": [x, y, z], "mirror_theta_crop_deg": t,
    "mirror_presence": p, "mirror_diff_deg": d, "mirror_agrees": bool,
+   "world": [[x, y, z], ...],        (17 body landmarks of the unmirrored run,
+                                      metres, the axes above, in the order
+                                      nose, then left/right eye, ear,
+                                      shoulder, elbow, wrist, hip, knee,
+                                      ankle: BlazePose 0, 2, 5, 7, 8, 11-16,
+                                      23-28)
    "square": [x0, y0, x1, y1],       (the context square in frame pixels; for
                                       "crop" inputs [0, 0, w, h] of the crop)
    "ms": t}                          (both interpreter runs, milliseconds)
@@ -111,6 +117,10 @@ LEFT_SHOULDER, RIGHT_SHOULDER, LEFT_HIP, RIGHT_HIP = 11, 12, 23, 24
 KEY_POINTS = {"left_shoulder": LEFT_SHOULDER, "right_shoulder": RIGHT_SHOULDER,
               "left_hip": LEFT_HIP, "right_hip": RIGHT_HIP}
 UP = np.array([0.0, -1.0, 0.0])          # y is down in the model's axes
+# The body landmarks written as "world" (BlazePose indices): nose, left and
+# right eye, ear, shoulder, elbow, wrist, hip, knee, ankle; the trainer's
+# auxiliary target (train/src/landmarks.rs keeps the same list).
+BODY_POINTS = [0, 2, 5, 7, 8, 11, 12, 13, 14, 15, 16, 23, 24, 25, 26, 27, 28]
 EXPECTED = {
     "input_1": [1, INPUT_SIZE, INPUT_SIZE, 3],
     "Identity": [1, NUM_LANDMARKS * 5],
@@ -330,6 +340,7 @@ def label(teacher, cache, ident, key, path, box, args, line_no):
         "across": vec(across),
         "presence": round(presence, 6),
         "visibility": {k: round(sigmoid(lm[i, 3]), 6) for k, i in KEY_POINTS.items()},
+        "world": [[round(float(c), 4) for c in world[i]] for i in BODY_POINTS],
         "mirror_forward": None, "mirror_theta_crop_deg": None, "mirror_presence": None,
         "mirror_diff_deg": None, "mirror_agrees": None,
         "square": square_box,

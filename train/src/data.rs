@@ -96,6 +96,9 @@ pub struct Crop {
     /// Which of the training folders it came from (0 for one folder):
     /// what `train --mix` weighs.
     pub source: u16,
+    /// The pose teacher's body landmarks, the auxiliary target of `train
+    /// --aux-landmarks` ([`crate::landmarks`]); `None` for most crops.
+    pub landmarks: Option<Box<crate::landmarks::Landmarks>>,
 }
 
 /// Crops grouped by sequence (each sequence's crops are contiguous and in
@@ -255,6 +258,7 @@ impl Dataset {
                     sequence: s,
                     frame: f,
                     source: 0,
+                    landmarks: None,
                 });
             }
             progress(s + 1);
@@ -347,6 +351,7 @@ impl Dataset {
                 sequence,
                 frame,
                 source: 0,
+                landmarks: None,
             });
         }
         crops.sort_by_key(|c| (c.sequence, c.frame));

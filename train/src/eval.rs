@@ -223,6 +223,7 @@ mod tests {
             sequence,
             frame: 0,
             source: 0,
+            landmarks: None,
         }
     }
 

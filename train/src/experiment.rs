@@ -329,6 +329,7 @@ mod tests {
                     iteration: i * 10,
                     train_mse: 0.0,
                     train_continuity: 0.0,
+                    train_aux: 0.0,
                     val: Metrics {
                         all: ClassMetrics {
                             n: 100,

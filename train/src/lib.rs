@@ -5,6 +5,7 @@
 //!   documented on-disk format (so a user's own footage comes in the same way);
 //! * [`augment`]: the mirror, gain, contrast, grey and blur at batch time;
 //! * [`net`]: the MobileNetV1-style regressor to `(cos θ, sin θ)`;
+//! * [`landmarks`]: the pose teacher's body landmarks, an auxiliary target;
 //! * [`loss`]: MSE on labels and the continuity losses of Eq. 2 and Eq. 6;
 //! * [`sampler`]: how the labeled crops and unlabeled windows are drawn;
 //! * [`train`]: one labeled batch and one unlabeled sequence per iteration,
@@ -36,6 +37,7 @@ pub mod experiment;
 pub mod export;
 pub mod import;
 pub mod label;
+pub mod landmarks;
 pub mod loss;
 pub mod net;
 pub mod sampler;

@@ -79,6 +79,11 @@ pub struct HeadingNet {
     fc: Linear,
 }
 
+/// Width of [`HeadingNet::features`] at width multiplier `alpha`.
+pub fn feature_channels(alpha: f64) -> usize {
+    scaled(512, alpha)
+}
+
 /// Channels scaled by the width multiplier (at least 8).
 pub fn scaled(c: usize, alpha: f64) -> usize {
     ((c as f64 * alpha).round() as usize).max(8)
@@ -99,7 +104,7 @@ impl HeadingNet {
             });
             c = o;
         }
-        let head_c = scaled(512, alpha);
+        let head_c = feature_channels(alpha);
         HeadingNet {
             stem: ConvBn::new(3, stem_c, 3, 2, 1, device),
             blocks,
@@ -156,13 +161,25 @@ impl HeadingNet {
 
     /// `[N, 3, 192, 192]` normalised crops → `[N, 2]` `(cos θ, sin θ)`.
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
+        self.heading(self.features(x))
+    }
+
+    /// The pooled features the last layer reads: `[N, 3, 192, 192]` →
+    /// `[N, feature_channels(α)]`. What an auxiliary training head
+    /// ([`crate::landmarks`]) reads too.
+    pub fn features(&self, x: Tensor<4>) -> Tensor<2> {
         let mut x = self.stem.forward(x);
         for b in &self.blocks {
             x = b.pointwise.forward(b.depthwise.forward(x));
         }
         let x = self.pool.forward(self.head.forward(x));
         let [n, c, _, _] = x.dims();
-        self.fc.forward(x.reshape([n, c]))
+        x.reshape([n, c])
+    }
+
+    /// The last layer: [`features`](Self::features) → `(cos θ, sin θ)`.
+    pub fn heading(&self, features: Tensor<2>) -> Tensor<2> {
+        self.fc.forward(features)
     }
 
     /// [`forward`](Self::forward) on the crops and on their mirror images

@@ -254,6 +254,7 @@ mod tests {
                         sequence: s,
                         frame: f,
                         source: 0,
+                        landmarks: None,
                     });
                 }
             }

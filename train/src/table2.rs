@@ -210,6 +210,7 @@ mod tests {
                     sequence: s,
                     frame: f,
                     source: 0,
+                    landmarks: None,
                 });
             }
         }

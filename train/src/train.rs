@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use burn::module::Module;
+use burn::nn::{Linear, LinearConfig};
 use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::{Device, Tensor, TensorData};
 use rand::SeedableRng;
@@ -80,6 +81,12 @@ pub struct TrainConfig {
     /// 0: every layer trains). For fine-tuning from `init`.
     #[serde(default)]
     pub freeze_blocks: usize,
+    /// Weight of the auxiliary loss on the pose teacher's body landmarks
+    /// ([`crate::landmarks`]; 0: none): the mean squared error, in m², of a
+    /// training-only linear layer on the pooled features, over the labeled
+    /// crops of the batch that have landmarks.
+    #[serde(default)]
+    pub aux_landmarks: f64,
 }
 
 impl Default for TrainConfig {
@@ -104,6 +111,7 @@ impl Default for TrainConfig {
             augment_real: false,
             augment_box: false,
             freeze_blocks: 0,
+            aux_landmarks: 0.0,
         }
     }
 }
@@ -155,6 +163,10 @@ pub struct CurvePoint {
     pub train_mse: f64,
     /// Continuity loss averaged since the previous point.
     pub train_continuity: f64,
+    /// Auxiliary landmark loss (m², before its weight) averaged since the
+    /// previous point; 0 without `aux_landmarks`.
+    #[serde(default)]
+    pub train_aux: f64,
     /// Validation metrics.
     pub val: crate::eval::Metrics,
 }
@@ -170,6 +182,12 @@ pub struct CheckpointState {
     pub curve: Vec<CurvePoint>,
     /// Wall-clock seconds so far.
     pub seconds: f64,
+}
+
+/// Files of the auxiliary head's checkpoint in `dir` (its weights and its
+/// Adam state), beside [`checkpoint_paths`]'s.
+pub fn aux_checkpoint_paths(dir: &Path) -> (PathBuf, PathBuf) {
+    (dir.join("aux.bpk"), dir.join("aux-optimizer.bpk"))
 }
 
 /// Files of a checkpoint in `dir`.
@@ -195,6 +213,34 @@ fn batch(data: &Dataset, indices: &[usize], augs: &[Augment]) -> (Vec<f32>, Vec<
     (x, y)
 }
 
+/// The landmark targets of `indices` (mirrored with the crop) and a 0/1
+/// mask per crop: 0 where a crop has none (its target is zeros).
+fn landmark_targets(data: &Dataset, indices: &[usize], augs: &[Augment]) -> (Vec<f32>, Vec<f32>) {
+    let mut t = Vec::with_capacity(indices.len() * crate::landmarks::LEN);
+    let mut mask = Vec::with_capacity(indices.len());
+    for (&i, aug) in indices.iter().zip(augs) {
+        match &data.crops[i].landmarks {
+            Some(l) if aug.flip => t.extend(crate::landmarks::mirrored(l)),
+            Some(l) => t.extend(l.iter()),
+            None => t.extend([0.0; crate::landmarks::LEN]),
+        }
+        mask.push(if data.crops[i].landmarks.is_some() {
+            1.0
+        } else {
+            0.0
+        });
+    }
+    (t, mask)
+}
+
+/// The training-only head of `--aux-landmarks`: pooled features → the 17
+/// landmarks, with its own Adam state (the heading network's checkpoint
+/// and its export stay as they are).
+struct AuxHead {
+    linear: Linear,
+    optim: ModuleOptimizer,
+}
+
 fn to_tensor(x: Vec<f32>, n: usize, device: &Device) -> Tensor<4> {
     let s = hde_shm_types::CROP_SIZE;
     Tensor::<4>::from_data(TensorData::new(x, [n, 3, s, s]), device)
@@ -207,6 +253,7 @@ pub struct Trainer {
     /// The network (on an autodiff device).
     pub model: HeadingNet,
     optim: ModuleOptimizer,
+    aux: Option<AuxHead>,
     device: Device,
     /// Iterations done.
     pub iteration: u64,
@@ -248,6 +295,12 @@ impl Trainer {
                 crate::net::BLOCKS.len()
             )));
         }
+        if !(config.aux_landmarks.is_finite() && config.aux_landmarks >= 0.0) {
+            return Err(TrainError::Config(format!(
+                "aux_landmarks = {} is not a weight: give 0 (none) or more (--aux-landmarks)",
+                config.aux_landmarks
+            )));
+        }
         if config.freeze_blocks > 0 && config.init.is_none() {
             return Err(TrainError::Config(
                 "freeze_blocks keeps the first layers' initial weights, but there is no init: \
@@ -281,6 +334,16 @@ impl Trainer {
                         ),
                     ));
                 }
+                if (st.config.aux_landmarks > 0.0) != (config.aux_landmarks > 0.0) {
+                    return Err(ck(
+                        &s,
+                        format!(
+                            "was trained with aux_landmarks {}, not {}: resume with the same \
+                             --aux-landmarks, or start in a new folder",
+                            st.config.aux_landmarks, config.aux_landmarks
+                        ),
+                    ));
+                }
                 model = model.try_load_file(&m).map_err(|e| ck(&m, e.to_string()))?;
                 optim = optim.load(&o).map_err(|e| ck(&o, e.to_string()))?;
                 state = Some(st);
@@ -290,10 +353,33 @@ impl Trainer {
             model = model.with_frozen_statistics();
         }
         model = model.with_frozen_layers(config.freeze_blocks);
+        let aux = if config.aux_landmarks > 0.0 {
+            let linear = LinearConfig::new(
+                crate::net::feature_channels(config.alpha),
+                crate::landmarks::LEN,
+            )
+            .init(&device);
+            let optim: ModuleOptimizer = AdamConfig::new().init();
+            match (checkpoint, &state) {
+                (Some(dir), Some(_)) => {
+                    let (m, o) = aux_checkpoint_paths(dir);
+                    Some(AuxHead {
+                        linear: linear
+                            .try_load_file(&m)
+                            .map_err(|e| ck(&m, e.to_string()))?,
+                        optim: optim.load(&o).map_err(|e| ck(&o, e.to_string()))?,
+                    })
+                }
+                _ => Some(AuxHead { linear, optim }),
+            }
+        } else {
+            None
+        };
         Ok(Trainer {
             config,
             model,
             optim,
+            aux,
             device,
             iteration: state.as_ref().map_or(0, |s| s.iteration),
             seconds: state.as_ref().map_or(0.0, |s| s.seconds),
@@ -334,6 +420,17 @@ impl Trainer {
             .save_file(&m)
             .map_err(|e| ck(&m, e.to_string()))?;
         self.optim.save(&o).map_err(|e| ck(&o, e.to_string()))?;
+        let mut moves = Vec::new();
+        if let Some(aux) = &self.aux {
+            let (am, ao) = aux_checkpoint_paths(&staging);
+            aux.linear
+                .clone()
+                .save_file(&am)
+                .map_err(|e| ck(&am, e.to_string()))?;
+            aux.optim.save(&ao).map_err(|e| ck(&ao, e.to_string()))?;
+            let (dm, dop) = aux_checkpoint_paths(dir);
+            moves.extend([(am, dm), (ao, dop)]);
+        }
         let state = CheckpointState {
             iteration: self.iteration,
             config: self.config.clone(),
@@ -343,7 +440,8 @@ impl Trainer {
         let text = serde_json::to_string_pretty(&state).map_err(|e| ck(&s, e.to_string()))?;
         std::fs::write(&s, text).map_err(|e| ck(&s, e.to_string()))?;
         let (dm, dop, ds) = checkpoint_paths(dir);
-        for (from, to) in [(m, dm), (o, dop), (s, ds)] {
+        moves.extend([(m, dm), (o, dop), (s, ds)]);
+        for (from, to) in moves {
             std::fs::rename(&from, &to).map_err(|e| ck(&to, e.to_string()))?;
         }
         std::fs::remove_dir(&staging).map_err(|e| ck(&staging, e.to_string()))
@@ -394,6 +492,29 @@ impl Trainer {
         (all, augs)
     }
 
+    /// The auxiliary landmark loss of the labeled crops (`features`, the
+    /// batch's first rows): the squared error per number, averaged over the
+    /// crops that have landmarks (0 when none has).
+    fn aux_loss(
+        &self,
+        aux: &AuxHead,
+        features: Tensor<2>,
+        data: &Dataset,
+        all: &[usize],
+        augs: &[Augment],
+    ) -> Tensor<1> {
+        let nl = self.config.batch;
+        let len = crate::landmarks::LEN;
+        let (t, mask) = landmark_targets(data, &all[..nl], &augs[..nl]);
+        let have = mask.iter().sum::<f32>().max(1.0);
+        let target = Tensor::<2>::from_data(TensorData::new(t, [nl, len]), &self.device);
+        let mask = Tensor::<2>::from_data(TensorData::new(mask, [nl, 1]), &self.device);
+        let diff = aux.linear.forward(features) - target;
+        (diff.clone() * diff * mask)
+            .sum()
+            .div_scalar(have * len as f32)
+    }
+
     /// Runs iterations until `config.iterations`, validating on `val` and
     /// checkpointing into `checkpoint_dir`; `on_step(iteration, mse,
     /// continuity)` reports progress.
@@ -440,12 +561,14 @@ impl Trainer {
                 iteration: 0,
                 train_mse: 0.0,
                 train_continuity: 0.0,
+                train_aux: 0.0,
                 val: crate::eval::evaluate_burn(&self.model.valid(), val, &Device::default()),
             };
             on_validate(&p);
             self.curve.push(p);
         }
         let (mut acc_mse, mut acc_cont, mut acc_n) = (0.0, 0.0, 0u64);
+        let mut acc_aux = 0.0;
         let started = Instant::now();
         let seconds0 = self.seconds;
         while self.iteration < self.config.iterations {
@@ -456,8 +579,9 @@ impl Trainer {
             let (all, augs) = self.draw(&mut rng, &labeled, &windows);
             let (x, y) = batch(data, &all, &augs);
             let n = all.len();
-            let out = self.model.forward(to_tensor(x, n, &self.device));
             let nl = self.config.batch;
+            let features = self.model.features(to_tensor(x, n, &self.device));
+            let out = self.model.heading(features.clone());
             let target = Tensor::<2>::from_data(
                 TensorData::new(y[..nl * 2].to_vec(), [nl, 2]),
                 &self.device,
@@ -471,9 +595,25 @@ impl Trainer {
                 let v = l_u.clone().into_scalar::<f32>() as f64;
                 (l_mse + l_u.mul_scalar(self.config.lambda), v)
             };
-            let grads = GradientsParams::from_grads(loss.backward(), &self.model);
+            let (loss, aux_v) = match &self.aux {
+                Some(aux) => {
+                    let l_a = self.aux_loss(aux, features.narrow(0, 0, nl), data, &all, &augs);
+                    let v = l_a.clone().into_scalar::<f32>() as f64;
+                    (loss + l_a.mul_scalar(self.config.aux_landmarks), v)
+                }
+                None => (loss, 0.0),
+            };
+            let mut grads = loss.backward();
             let lr = self.lr(it);
+            if let Some(aux) = self.aux.take() {
+                let g = GradientsParams::from_module(&mut grads, &aux.linear);
+                let mut optim = aux.optim;
+                let linear = optim.step(lr, aux.linear, g);
+                self.aux = Some(AuxHead { linear, optim });
+            }
+            let grads = GradientsParams::from_grads(grads, &self.model);
             self.model = self.optim.step(lr, self.model.clone(), grads);
+            acc_aux += aux_v;
             self.iteration += 1;
             self.seconds = seconds0 + started.elapsed().as_secs_f64();
             acc_mse += mse_v;
@@ -489,11 +629,12 @@ impl Trainer {
                     iteration: self.iteration,
                     train_mse: acc_mse / acc_n.max(1) as f64,
                     train_continuity: acc_cont / acc_n.max(1) as f64,
+                    train_aux: acc_aux / acc_n.max(1) as f64,
                     val: metrics,
                 };
                 on_validate(&p);
                 self.curve.push(p);
-                (acc_mse, acc_cont, acc_n) = (0.0, 0.0, 0);
+                (acc_mse, acc_cont, acc_n, acc_aux) = (0.0, 0.0, 0, 0.0);
             }
             let ce = self.config.checkpoint_every;
             if let Some(dir) = checkpoint_dir {

@@ -461,6 +461,101 @@ fn smoke_config(iterations: u64) -> TrainConfig {
     }
 }
 
+/// `tiny_data` with made-up landmarks (a function of the label) on every
+/// labelled crop.
+fn tiny_data_with_landmarks(seed: u64) -> Dataset {
+    let mut d = tiny_data(seed);
+    for c in &mut d.crops {
+        if let Some(t) = c.theta {
+            c.landmarks = Some(Box::new(std::array::from_fn(|i| {
+                0.3 * (t + i as f32).cos()
+            })));
+        }
+    }
+    d
+}
+
+fn run_losses(t: &mut Trainer, data: &Dataset, dir: Option<&std::path::Path>) -> Vec<f64> {
+    let mut losses = Vec::new();
+    t.run(data, &tiny_data(200), dir, |_, m, _| losses.push(m), |_| {})
+        .unwrap();
+    losses
+}
+
+#[test]
+fn the_landmark_head_trains_the_network_checkpoints_and_resumes() {
+    let _burn = burn_lock();
+    let data = tiny_data_with_landmarks(100);
+    let aux = |iterations| TrainConfig {
+        aux_landmarks: 5.0,
+        ..smoke_config(iterations)
+    };
+    let dir_a = tmp("aux-a");
+    let mut a = Trainer::new(aux(4), Some(&dir_a)).unwrap();
+    let losses_a = run_losses(&mut a, &data, Some(&dir_a));
+    let point = &a.curve[0];
+    assert!(
+        point.train_aux > 0.0 && point.train_aux.is_finite(),
+        "{point:?}"
+    );
+    let mut files: Vec<String> = std::fs::read_dir(&dir_a)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    files.sort();
+    assert_eq!(
+        files,
+        [
+            "aux-optimizer.bpk",
+            "aux.bpk",
+            "model.bpk",
+            "optimizer.bpk",
+            "state.json"
+        ]
+    );
+
+    // Its gradient reaches the network: without it the same seed trains
+    // another network (the first step, before any update, is the same).
+    let mut plain = Trainer::new(smoke_config(4), None).unwrap();
+    let losses_plain = run_losses(&mut plain, &data, None);
+    assert!((losses_a[0] - losses_plain[0]).abs() < 1e-6);
+    assert!(
+        losses_a[1..]
+            .iter()
+            .zip(&losses_plain[1..])
+            .any(|(x, y)| (x - y).abs() > 1e-6),
+        "{losses_a:?} vs {losses_plain:?}"
+    );
+
+    // Interrupted after 2 and resumed: the head and its Adam state come
+    // back, so the losses are the uninterrupted run's.
+    let dir_b = tmp("aux-b");
+    let mut b = Trainer::new(aux(2), Some(&dir_b)).unwrap();
+    let mut losses_b = run_losses(&mut b, &data, Some(&dir_b));
+    let mut b = Trainer::new(aux(4), Some(&dir_b)).unwrap();
+    assert_eq!(b.iteration, 2);
+    losses_b.extend(run_losses(&mut b, &data, Some(&dir_b)));
+    for (x, y) in losses_a.iter().zip(&losses_b) {
+        assert!((x - y).abs() < 1e-4, "{losses_a:?} vs {losses_b:?}");
+    }
+
+    // Resuming without the head, or a weight that is not one, is refused.
+    let err = Trainer::new(smoke_config(6), Some(&dir_b))
+        .err()
+        .expect("refused");
+    assert!(err.to_string().contains("--aux-landmarks"), "{err}");
+    for w in [-1.0, f64::NAN] {
+        let config = TrainConfig {
+            aux_landmarks: w,
+            ..smoke_config(1)
+        };
+        let err = Trainer::new(config, None).err().expect("refused");
+        assert!(err.to_string().contains("--aux-landmarks"), "{err}");
+    }
+    std::fs::remove_dir_all(&dir_a).unwrap();
+    std::fs::remove_dir_all(&dir_b).unwrap();
+}
+
 #[test]
 fn smoke_training_is_reproducible_and_resumes_where_it_stopped() {
     let _burn = burn_lock();

@@ -236,6 +236,13 @@ struct TrainArgs {
     /// weights to learn a few hundred real labels by heart). 0: all train.
     #[arg(long, value_name = "K", default_value_t = 0, requires = "init")]
     freeze_blocks: usize,
+    /// Also regress the pose teacher's 17 body landmarks (metres) from the
+    /// network's pooled features through a training-only layer, weighted
+    /// by W: on the labelled crops whose recording's teacher.jsonl has them
+    /// (`label --teacher pose` writes them). The exported model is the
+    /// heading network alone. 0: off.
+    #[arg(long, value_name = "W", default_value_t = 0.0)]
+    aux_landmarks: f64,
     /// Draw each labeled crop's class first, uniformly over the classes in
     /// the data, then a crop of that class: cars are seen as often as
     /// persons even when most crops are persons.
@@ -405,8 +412,37 @@ fn load_all(dirs: &[PathBuf]) -> Result<Dataset> {
     Ok(data)
 }
 
+/// [`load_all`] with the pose teacher's landmarks attached to the labelled
+/// crops that have them (`train --aux-landmarks`), folder by folder.
+fn load_all_with_landmarks(dirs: &[PathBuf]) -> Result<Dataset> {
+    let mut data = Dataset::default();
+    let mut total = 0;
+    for (k, d) in dirs.iter().enumerate() {
+        let mut one = load(d)?;
+        let n = hde_train::landmarks::attach(&mut one, d)
+            .with_context(|| format!("reading the teacher's landmarks for {}", d.display()))?;
+        eprintln!("{}: {n} labelled crops with teacher landmarks", d.display());
+        total += n;
+        one.set_source(u16::try_from(k).context("more than 65 536 --data folders")?);
+        data.append(one);
+    }
+    if total == 0 {
+        bail!(
+            "--aux-landmarks: no labelled crop of the --data folders has teacher landmarks \
+             (run `hde-train label DIR --teacher pose` again on their recordings with the \
+             teacher.jsonl moved away: answers written before the teacher wrote \"world\" \
+             have none)"
+        );
+    }
+    Ok(data)
+}
+
 fn train(a: TrainArgs) -> Result<()> {
-    let mut data = load_all(&a.data)?;
+    let mut data = if a.aux_landmarks > 0.0 {
+        load_all_with_landmarks(&a.data)?
+    } else {
+        load_all(&a.data)?
+    };
     if a.labeled_fraction < 1.0 {
         data.keep_labels(a.labeled_fraction, a.seed);
     }
@@ -435,6 +471,7 @@ fn train(a: TrainArgs) -> Result<()> {
         augment_real: a.augment_real,
         augment_box: a.augment_box,
         freeze_blocks: a.freeze_blocks,
+        aux_landmarks: a.aux_landmarks,
         ..TrainConfig::default()
     };
     if !a.mix.is_empty() && a.mix.len() != a.data.len() {
@@ -469,6 +506,11 @@ fn train(a: TrainArgs) -> Result<()> {
         |p| {
             let train = if p.iteration == 0 {
                 "start (the --init weights)".to_owned()
+            } else if p.train_aux > 0.0 {
+                format!(
+                    "train |y-f(x)|^2 {:.4}  cont {:.4}  landmarks {:.4} m^2",
+                    p.train_mse, p.train_continuity, p.train_aux
+                )
             } else {
                 format!(
                     "train |y-f(x)|^2 {:.4}  cont {:.4}",

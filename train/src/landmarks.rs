@@ -1,0 +1,322 @@
+//! The pose teacher's body landmarks as an auxiliary training target.
+//!
+//! `hde-train label --teacher pose` keeps the teacher's answer per crop in
+//! the recording's `teacher.jsonl`; since the teacher writes `"world"` it
+//! holds 17 body landmarks in metres, in the crop's camera-aligned axes
+//! (x right, y down, z away from the camera; `tools/pose_teacher.py`).
+//! `hde-train train --aux-landmarks W` has the network regress them from its
+//! pooled features through a second linear layer that is used in training
+//! only (the exported model is the heading network alone): a few hundred
+//! real labels say one angle per crop, the landmarks 51 numbers about where
+//! the face, the shoulders, the arms and the feet are.
+//!
+//! A crop gets its landmarks when it is labelled and the teacher's answer
+//! passes the default teacher rule's presence and mirror checks
+//! ([`crate::label::teacher::TeacherRule`]): a crop whose label was cleared by eye,
+//! or whose teacher answer was refused, teaches no pose either.
+
+use std::collections::HashMap;
+use std::io::BufRead;
+use std::path::{Path, PathBuf};
+
+use crate::data::Dataset;
+
+/// The teacher's landmarks in `"world"`, as BlazePose indices: nose, left
+/// and right eye, ear, shoulder, elbow, wrist, hip, knee, ankle.
+pub const POINTS: [usize; 17] = [
+    0, 2, 5, 7, 8, 11, 12, 13, 14, 15, 16, 23, 24, 25, 26, 27, 28,
+];
+
+/// Numbers in one crop's target (17 × xyz).
+pub const LEN: usize = POINTS.len() * 3;
+
+/// One crop's target: 17 points × (x, y, z), metres.
+pub type Landmarks = [f32; LEN];
+
+/// For each of the 17 points, the point it becomes in the mirror image
+/// (left and right swap; the nose stays).
+const MIRROR: [usize; 17] = [0, 2, 1, 4, 3, 6, 5, 8, 7, 10, 9, 12, 11, 14, 13, 16, 15];
+
+/// The landmarks of the left–right mirrored crop: x negated, each left
+/// point the mirrored right one and the other way round.
+pub fn mirrored(l: &Landmarks) -> Landmarks {
+    let mut out = [0.0; LEN];
+    for (i, &j) in MIRROR.iter().enumerate() {
+        out[3 * i] = -l[3 * j];
+        out[3 * i + 1] = l[3 * j + 1];
+        out[3 * i + 2] = l[3 * j + 2];
+    }
+    out
+}
+
+/// Landmarks could not be attached.
+#[derive(Debug, thiserror::Error)]
+pub enum LandmarkError {
+    /// A file could not be read.
+    #[error("cannot read {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        source: std::io::Error,
+    },
+    /// A line of `index.csv` or `teacher.jsonl` is malformed.
+    #[error("{path}:{line}: {message}")]
+    Format {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line.
+        line: usize,
+        /// What is wrong.
+        message: String,
+    },
+}
+
+/// One teacher answer's landmarks, if it has them and passes the rule.
+fn answer(
+    v: &serde_json::Value,
+    rule: &crate::label::teacher::TeacherRule,
+) -> Result<Option<Landmarks>, String> {
+    if v.get("error").is_some() {
+        return Ok(None);
+    }
+    let Some(world) = v.get("world").and_then(|w| w.as_array()) else {
+        return Ok(None);
+    };
+    let presence = v["presence"].as_f64().unwrap_or(0.0);
+    let agrees = v["mirror_agrees"].as_bool();
+    if presence < rule.min_presence || (rule.require_mirror && agrees != Some(true)) {
+        return Ok(None);
+    }
+    if world.len() != POINTS.len() {
+        return Err(format!(
+            "`world` has {} points, not {} (answers of another teacher script: ask again)",
+            world.len(),
+            POINTS.len()
+        ));
+    }
+    let mut out = [0.0; LEN];
+    for (i, p) in world.iter().enumerate() {
+        for k in 0..3 {
+            let x = p[k]
+                .as_f64()
+                .filter(|x| x.is_finite())
+                .ok_or_else(|| format!("`world[{i}][{k}]` is {}, not a number", p[k]))?;
+            out[3 * i + k] = x as f32;
+        }
+    }
+    Ok(Some(out))
+}
+
+/// The landmarks of every crop that has them in the `teacher.jsonl` of
+/// `footage` (a recording folder), by the crop's file name relative to it.
+fn read_answers(footage: &Path) -> Result<HashMap<String, Landmarks>, LandmarkError> {
+    let path = footage.join(crate::label::teacher::ANSWERS);
+    let mut out = HashMap::new();
+    let file = match std::fs::File::open(&path) {
+        Ok(f) => f,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(out),
+        Err(source) => return Err(LandmarkError::Read { path, source }),
+    };
+    let rule = crate::label::teacher::TeacherRule::default();
+    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+        let line = line.map_err(|source| LandmarkError::Read {
+            path: path.clone(),
+            source,
+        })?;
+        if line.trim().is_empty() {
+            continue;
+        }
+        let bad = |message: String| LandmarkError::Format {
+            path: path.clone(),
+            line: i + 1,
+            message,
+        };
+        let v: serde_json::Value =
+            serde_json::from_str(&line).map_err(|e| bad(format!("not JSON: {e}")))?;
+        let Some(id) = v["id"].as_str() else {
+            return Err(bad("no string `id`".into()));
+        };
+        // A later answer about the same crop replaces the earlier one.
+        match answer(&v, &rule).map_err(bad)? {
+            Some(l) => out.insert(id.to_owned(), l),
+            None => out.remove(id),
+        };
+    }
+    Ok(out)
+}
+
+/// Attaches the teacher's landmarks to the labelled crops of `data`, read
+/// from `dir` by [`Dataset::read`]: each crop's file (`index.csv`) is looked
+/// up in the `teacher.jsonl` of the recording it lies in (the folder above
+/// its `crops/`). Returns how many crops got landmarks; a folder without
+/// teacher answers gives 0, which the caller reports.
+pub fn attach(data: &mut Dataset, dir: &Path) -> Result<usize, LandmarkError> {
+    let index = dir.join("index.csv");
+    let file = std::fs::File::open(&index).map_err(|source| LandmarkError::Read {
+        path: index.clone(),
+        source,
+    })?;
+    let mut answers: HashMap<PathBuf, HashMap<String, Landmarks>> = HashMap::new();
+    let mut found: HashMap<(u32, u32), Landmarks> = HashMap::new();
+    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
+        let line = line.map_err(|source| LandmarkError::Read {
+            path: index.clone(),
+            source,
+        })?;
+        if i == 0 || line.trim().is_empty() {
+            continue;
+        }
+        let bad = |message: String| LandmarkError::Format {
+            path: index.clone(),
+            line: i + 1,
+            message,
+        };
+        let cols: Vec<&str> = line.split(',').collect();
+        let [file, sequence, frame, ..] = cols[..] else {
+            return Err(bad("expected file,sequence,frame,...".into()));
+        };
+        let num = |s: &str| {
+            s.parse::<u32>()
+                .map_err(|_| bad(format!("{s:?} is not an integer")))
+        };
+        let key = (num(sequence)?, num(frame)?);
+        let crop = dir.join(file);
+        let (Some(crops), Some(name)) = (crop.parent(), crop.file_name()) else {
+            continue;
+        };
+        let Some(footage) = crops.parent() else {
+            continue;
+        };
+        let footage = footage.to_path_buf();
+        if !answers.contains_key(&footage) {
+            let a = read_answers(&footage)?;
+            answers.insert(footage.clone(), a);
+        }
+        let id = format!(
+            "{}/{}",
+            crops.file_name().unwrap_or_default().to_string_lossy(),
+            name.to_string_lossy()
+        );
+        if let Some(l) = answers.get(&footage).and_then(|a| a.get(&id)) {
+            found.insert(key, *l);
+        }
+    }
+    let mut n = 0;
+    for c in &mut data.crops {
+        if c.theta.is_none() {
+            continue;
+        }
+        if let Some(l) = found.get(&(c.sequence, c.frame)) {
+            c.landmarks = Some(Box::new(*l));
+            n += 1;
+        }
+    }
+    Ok(n)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn numbered() -> Landmarks {
+        std::array::from_fn(|i| i as f32 + 1.0)
+    }
+
+    #[test]
+    fn mirroring_twice_is_the_identity_and_swaps_left_and_right() {
+        let l = numbered();
+        assert_eq!(mirrored(&mirrored(&l)), l);
+        let m = mirrored(&l);
+        // The nose keeps its place, x negated.
+        assert_eq!(&m[0..3], &[-1.0, 2.0, 3.0]);
+        // The left shoulder (point 5) is the right one (point 6) mirrored.
+        assert_eq!(&m[15..18], &[-l[18], l[19], l[20]]);
+        assert_eq!(&m[18..21], &[-l[15], l[16], l[17]]);
+        // Every point's partner is a point of the other side, never itself
+        // but for the nose.
+        for (i, &j) in MIRROR.iter().enumerate() {
+            assert_eq!(MIRROR[j], i);
+            assert_eq!(i == j, i == 0);
+        }
+    }
+
+    #[test]
+    fn the_list_is_the_teacher_scripts_list() {
+        let script = include_str!("../../tools/pose_teacher.py");
+        let list = POINTS
+            .iter()
+            .map(|p| p.to_string())
+            .collect::<Vec<_>>()
+            .join(", ");
+        assert!(
+            script.contains(&format!("BODY_POINTS = [{list}]")),
+            "tools/pose_teacher.py's BODY_POINTS differs from {list}"
+        );
+    }
+
+    fn line(id: &str, presence: f64, agrees: bool, points: usize) -> String {
+        let world: Vec<[f64; 3]> = (0..points).map(|i| [i as f64, 0.5, -0.25]).collect();
+        serde_json::json!({
+            "id": id, "presence": presence, "mirror_agrees": agrees, "world": world
+        })
+        .to_string()
+    }
+
+    #[test]
+    fn labelled_crops_get_the_answers_that_pass_the_rule() {
+        let root = std::env::temp_dir().join(format!("hde-landmarks-{}", std::process::id()));
+        let footage = root.join("rec");
+        let split = root.join("split");
+        std::fs::create_dir_all(footage.join("crops")).unwrap();
+        std::fs::create_dir_all(&split).unwrap();
+        let answers = [
+            line("crops/a.png", 0.9, true, 17),
+            line("crops/b.png", 0.9, false, 17), // the mirror disagrees
+            line("crops/c.png", 0.2, true, 17),  // too little presence
+            line("crops/d.png", 0.9, true, 17),  // unlabelled below
+            r#"{"id": "crops/e.png", "error": "no person"}"#.to_string(),
+        ];
+        std::fs::write(footage.join("teacher.jsonl"), answers.join("\n")).unwrap();
+        let index = "file,sequence,frame,class,theta_image\n\
+                     ../rec/crops/a.png,0,0,person,1.0\n\
+                     ../rec/crops/b.png,0,1,person,1.0\n\
+                     ../rec/crops/c.png,0,2,person,1.0\n\
+                     ../rec/crops/d.png,0,3,person,\n\
+                     ../rec/crops/e.png,0,4,person,1.0\n";
+        std::fs::write(split.join("index.csv"), index).unwrap();
+        let mut data = Dataset::default();
+        for (frame, theta) in [
+            (0, Some(1.0)),
+            (1, Some(1.0)),
+            (2, Some(1.0)),
+            (3, None),
+            (4, Some(1.0)),
+        ] {
+            data.crops.push(crate::data::Crop {
+                pixels: Vec::new(),
+                theta,
+                class: 1,
+                sequence: 0,
+                frame,
+                source: 0,
+                landmarks: None,
+            });
+        }
+        assert_eq!(attach(&mut data, &split).unwrap(), 1);
+        let got: Vec<bool> = data.crops.iter().map(|c| c.landmarks.is_some()).collect();
+        assert_eq!(got, [true, false, false, false, false]);
+        let l = data.crops[0].landmarks.as_ref().unwrap();
+        assert_eq!(&l[3..6], &[1.0, 0.5, -0.25]);
+
+        // Answers of another script version are refused with the fix.
+        std::fs::write(
+            footage.join("teacher.jsonl"),
+            line("crops/a.png", 0.9, true, 4),
+        )
+        .unwrap();
+        let e = attach(&mut data, &split).unwrap_err().to_string();
+        assert!(e.contains("ask again"), "{e}");
+        std::fs::remove_dir_all(&root).unwrap();
+    }
+}
