@@ -492,17 +492,33 @@ impl Trainer {
         (all, augs)
     }
 
-    /// The auxiliary landmark loss of the labeled crops (`features`, the
-    /// batch's first rows): the squared error per number, averaged over the
-    /// crops that have landmarks (0 when none has).
-    fn aux_loss(
+    /// One optimiser step of the network (and of the auxiliary head, whose
+    /// gradients are taken out of the same backward pass first).
+    fn update(&mut self, loss: Tensor<1>, lr: f64) {
+        let mut grads = loss.backward();
+        if let Some(aux) = self.aux.take() {
+            let g = GradientsParams::from_module(&mut grads, &aux.linear);
+            let mut optim = aux.optim;
+            let linear = optim.step(lr, aux.linear, g);
+            self.aux = Some(AuxHead { linear, optim });
+        }
+        let grads = GradientsParams::from_grads(grads, &self.model);
+        self.model = self.optim.step(lr, self.model.clone(), grads);
+    }
+
+    /// `loss` plus the weighted auxiliary landmark loss of the labeled
+    /// crops (`features`, the batch's first rows), and that loss's value:
+    /// the squared error per number, averaged over the crops that have
+    /// landmarks (0 when none has).
+    fn with_aux_loss(
         &self,
+        loss: Tensor<1>,
         aux: &AuxHead,
         features: Tensor<2>,
         data: &Dataset,
         all: &[usize],
         augs: &[Augment],
-    ) -> Tensor<1> {
+    ) -> (Tensor<1>, f64) {
         let nl = self.config.batch;
         let len = crate::landmarks::LEN;
         let (t, mask) = landmark_targets(data, &all[..nl], &augs[..nl]);
@@ -510,9 +526,11 @@ impl Trainer {
         let target = Tensor::<2>::from_data(TensorData::new(t, [nl, len]), &self.device);
         let mask = Tensor::<2>::from_data(TensorData::new(mask, [nl, 1]), &self.device);
         let diff = aux.linear.forward(features) - target;
-        (diff.clone() * diff * mask)
+        let l_a = (diff.clone() * diff * mask)
             .sum()
-            .div_scalar(have * len as f32)
+            .div_scalar(have * len as f32);
+        let v = l_a.clone().into_scalar::<f32>() as f64;
+        (loss + l_a.mul_scalar(self.config.aux_landmarks), v)
     }
 
     /// Runs iterations until `config.iterations`, validating on `val` and
@@ -597,22 +615,11 @@ impl Trainer {
             };
             let (loss, aux_v) = match &self.aux {
                 Some(aux) => {
-                    let l_a = self.aux_loss(aux, features.narrow(0, 0, nl), data, &all, &augs);
-                    let v = l_a.clone().into_scalar::<f32>() as f64;
-                    (loss + l_a.mul_scalar(self.config.aux_landmarks), v)
+                    self.with_aux_loss(loss, aux, features.narrow(0, 0, nl), data, &all, &augs)
                 }
                 None => (loss, 0.0),
             };
-            let mut grads = loss.backward();
-            let lr = self.lr(it);
-            if let Some(aux) = self.aux.take() {
-                let g = GradientsParams::from_module(&mut grads, &aux.linear);
-                let mut optim = aux.optim;
-                let linear = optim.step(lr, aux.linear, g);
-                self.aux = Some(AuxHead { linear, optim });
-            }
-            let grads = GradientsParams::from_grads(grads, &self.model);
-            self.model = self.optim.step(lr, self.model.clone(), grads);
+            self.update(loss, self.lr(it));
             acc_aux += aux_v;
             self.iteration += 1;
             self.seconds = seconds0 + started.elapsed().as_secs_f64();
