@@ -20,6 +20,8 @@ use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
 use crate::data::Dataset;
+use crate::label::teacher::{TeacherRule, ANSWERS};
+use crate::label::{io_err, LabelError};
 
 /// The teacher's landmarks in `"world"`, as BlazePose indices: nose, left
 /// and right eye, ear, shoulder, elbow, wrist, hip, knee, ankle.
@@ -49,54 +51,20 @@ pub fn mirrored(l: &Landmarks) -> Landmarks {
     out
 }
 
-/// Landmarks could not be attached.
-#[derive(Debug, thiserror::Error)]
-pub enum LandmarkError {
-    /// A file could not be read.
-    #[error("cannot read {path}: {source}")]
-    Read {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        source: std::io::Error,
-    },
-    /// A line of `index.csv` or `teacher.jsonl` is malformed.
-    #[error("{path}:{line}: {message}")]
-    Format {
-        /// The file.
-        path: PathBuf,
-        /// 1-based line.
-        line: usize,
-        /// What is wrong.
-        message: String,
-    },
-}
-
-/// One teacher answer's landmarks, if it has them and passes the rule.
-fn answer(
-    v: &serde_json::Value,
-    rule: &crate::label::teacher::TeacherRule,
-) -> Result<Option<Landmarks>, String> {
-    if v.get("error").is_some() {
-        return Ok(None);
-    }
-    let Some(world) = v.get("world").and_then(|w| w.as_array()) else {
-        return Ok(None);
-    };
-    let presence = v["presence"].as_f64().unwrap_or(0.0);
-    let agrees = v["mirror_agrees"].as_bool();
-    if presence < rule.min_presence || (rule.require_mirror && agrees != Some(true)) {
-        return Ok(None);
-    }
-    if world.len() != POINTS.len() {
+/// `world` of a teacher answer: 17 points of 3 finite numbers.
+pub fn parse(world: &serde_json::Value) -> Result<Landmarks, String> {
+    let points = world
+        .as_array()
+        .ok_or_else(|| format!("`world` is {world}, not a list of points"))?;
+    if points.len() != POINTS.len() {
         return Err(format!(
             "`world` has {} points, not {} (answers of another teacher script: ask again)",
-            world.len(),
+            points.len(),
             POINTS.len()
         ));
     }
     let mut out = [0.0; LEN];
-    for (i, p) in world.iter().enumerate() {
+    for (i, p) in points.iter().enumerate() {
         for k in 0..3 {
             let x = p[k]
                 .as_f64()
@@ -105,45 +73,24 @@ fn answer(
             out[3 * i + k] = x as f32;
         }
     }
-    Ok(Some(out))
+    Ok(out)
 }
 
-/// The landmarks of every crop that has them in the `teacher.jsonl` of
-/// `footage` (a recording folder), by the crop's file name relative to it.
-fn read_answers(footage: &Path) -> Result<HashMap<String, Landmarks>, LandmarkError> {
-    let path = footage.join(crate::label::teacher::ANSWERS);
-    let mut out = HashMap::new();
-    let file = match std::fs::File::open(&path) {
-        Ok(f) => f,
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(out),
-        Err(source) => return Err(LandmarkError::Read { path, source }),
-    };
-    let rule = crate::label::teacher::TeacherRule::default();
-    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(|source| LandmarkError::Read {
-            path: path.clone(),
-            source,
-        })?;
-        if line.trim().is_empty() {
-            continue;
-        }
-        let bad = |message: String| LandmarkError::Format {
-            path: path.clone(),
-            line: i + 1,
-            message,
-        };
-        let v: serde_json::Value =
-            serde_json::from_str(&line).map_err(|e| bad(format!("not JSON: {e}")))?;
-        let Some(id) = v["id"].as_str() else {
-            return Err(bad("no string `id`".into()));
-        };
-        // A later answer about the same crop replaces the earlier one.
-        match answer(&v, &rule).map_err(bad)? {
-            Some(l) => out.insert(id.to_owned(), l),
-            None => out.remove(id),
-        };
-    }
-    Ok(out)
+/// The landmarks of every crop of the recording `footage` whose teacher
+/// answer (its `teacher.jsonl`) has them and passes the default rule's
+/// presence and mirror checks, by the crop's file name relative to it.
+fn read_answers(footage: &Path) -> Result<HashMap<String, Landmarks>, LabelError> {
+    let rule = TeacherRule::default();
+    let answers = crate::label::teacher::read_answers(&footage.join(ANSWERS))?;
+    Ok(answers
+        .into_iter()
+        .filter_map(|(id, a)| {
+            let a = a.ok()?;
+            let passes = a.presence >= rule.min_presence
+                && (!rule.require_mirror || a.mirror_agrees == Some(true));
+            Some((id, *a.world.filter(|_| passes)?))
+        })
+        .collect())
 }
 
 /// Attaches the teacher's landmarks to the labelled crops of `data`, read
@@ -151,23 +98,17 @@ fn read_answers(footage: &Path) -> Result<HashMap<String, Landmarks>, LandmarkEr
 /// up in the `teacher.jsonl` of the recording it lies in (the folder above
 /// its `crops/`). Returns how many crops got landmarks; a folder without
 /// teacher answers gives 0, which the caller reports.
-pub fn attach(data: &mut Dataset, dir: &Path) -> Result<usize, LandmarkError> {
+pub fn attach(data: &mut Dataset, dir: &Path) -> Result<usize, LabelError> {
     let index = dir.join("index.csv");
-    let file = std::fs::File::open(&index).map_err(|source| LandmarkError::Read {
-        path: index.clone(),
-        source,
-    })?;
+    let file = std::fs::File::open(&index).map_err(|e| io_err(&index, e))?;
     let mut answers: HashMap<PathBuf, HashMap<String, Landmarks>> = HashMap::new();
     let mut found: HashMap<(u32, u32), Landmarks> = HashMap::new();
     for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(|source| LandmarkError::Read {
-            path: index.clone(),
-            source,
-        })?;
+        let line = line.map_err(|e| io_err(&index, e))?;
         if i == 0 || line.trim().is_empty() {
             continue;
         }
-        let bad = |message: String| LandmarkError::Format {
+        let bad = |message: String| LabelError::Format {
             path: index.clone(),
             line: i + 1,
             message,
@@ -257,8 +198,11 @@ mod tests {
 
     fn line(id: &str, presence: f64, agrees: bool, points: usize) -> String {
         let world: Vec<[f64; 3]> = (0..points).map(|i| [i as f64, 0.5, -0.25]).collect();
+        let v = 0.9;
         serde_json::json!({
-            "id": id, "presence": presence, "mirror_agrees": agrees, "world": world
+            "id": id, "across": [0.4, 0.0, 0.1], "presence": presence, "mirror_agrees": agrees,
+            "visibility": {"left_shoulder": v, "right_shoulder": v, "left_hip": v, "right_hip": v},
+            "world": world
         })
         .to_string()
     }

@@ -74,6 +74,9 @@ pub struct TeacherAnswer {
     pub visibility: f64,
     /// Whether the mirrored crop gave the same heading (`None`: not run).
     pub mirror_agrees: Option<bool>,
+    /// The 17 body landmarks ([`crate::landmarks`]), when the answer has
+    /// them (answers of the script before it wrote `world` do not).
+    pub world: Option<Box<crate::landmarks::Landmarks>>,
 }
 
 /// What a crop must show for its teacher label to be used.
@@ -147,6 +150,10 @@ pub fn read_answers(
         for k in ["left_shoulder", "right_shoulder", "left_hip", "right_hip"] {
             visibility = visibility.min(num(&vis[k], k)?);
         }
+        let world = match v.get("world") {
+            None | Some(serde_json::Value::Null) => None,
+            Some(w) => Some(Box::new(crate::landmarks::parse(w).map_err(bad)?)),
+        };
         out.insert(
             id,
             Ok(TeacherAnswer {
@@ -154,6 +161,7 @@ pub fn read_answers(
                 presence: num(&v["presence"], "presence")?,
                 visibility,
                 mirror_agrees: v["mirror_agrees"].as_bool(),
+                world,
             }),
         );
     }
