@@ -51,6 +51,32 @@ fn the_teachers_labels_agree_with_the_walkers_motion_on_real_footage() {
         .lines()
         .count();
     assert!(asked >= 60, "the teacher saw {asked} crops: {first}");
+    // Each answer carries the 17 body landmarks of `--aux-landmarks` in the
+    // documented order and axes (y down): where the teacher sees a person,
+    // the shoulders (points 5, 6) are above the hips (11, 12), the hips
+    // above the knees (13, 14), the knees above the ankles (15, 16).
+    let (mut upright, mut present) = (0, 0);
+    for l in std::fs::read_to_string(dir.join("teacher.jsonl"))
+        .unwrap()
+        .lines()
+    {
+        let v: serde_json::Value = serde_json::from_str(l).unwrap();
+        let w = v["world"].as_array().expect("an answer without `world`");
+        assert_eq!(w.len(), 17, "{l}");
+        if v["presence"].as_f64().unwrap() < 0.5 {
+            continue;
+        }
+        present += 1;
+        let y = |i: usize| w[i][1].as_f64().unwrap();
+        let mean = |a: usize, b: usize| (y(a) + y(b)) / 2.0;
+        if mean(5, 6) < mean(11, 12) && mean(11, 12) < mean(13, 14) && mean(13, 14) < mean(15, 16) {
+            upright += 1;
+        }
+    }
+    assert!(
+        present >= 30 && upright as f64 >= 0.9 * present as f64,
+        "{upright} of {present} answers upright"
+    );
     // Every candidate of every crop, by source.
     let labels = std::fs::read_to_string(dir.join("labels.csv")).unwrap();
     let mut by_file: BTreeMap<&str, BTreeMap<&str, (f64, &str)>> = BTreeMap::new();
