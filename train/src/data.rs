@@ -99,6 +99,9 @@ pub struct Crop {
     /// The pose teacher's body landmarks, the auxiliary target of `train
     /// --aux-landmarks` ([`crate::landmarks`]); `None` for most crops.
     pub landmarks: Option<Box<crate::landmarks::Landmarks>>,
+    /// The PNG it was read from ([`Dataset::read`]); `None` for crops
+    /// generated in memory. What ties a crop to its recording's files.
+    pub file: Option<PathBuf>,
 }
 
 /// Crops grouped by sequence (each sequence's crops are contiguous and in
@@ -259,6 +262,7 @@ impl Dataset {
                     frame: f,
                     source: 0,
                     landmarks: None,
+                    file: None,
                 });
             }
             progress(s + 1);
@@ -352,6 +356,7 @@ impl Dataset {
                 frame,
                 source: 0,
                 landmarks: None,
+                file: Some(path),
             });
         }
         crops.sort_by_key(|c| (c.sequence, c.frame));

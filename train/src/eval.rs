@@ -224,6 +224,7 @@ mod tests {
             frame: 0,
             source: 0,
             landmarks: None,
+            file: None,
         }
     }
 

@@ -16,12 +16,11 @@
 //! or whose teacher answer was refused, teaches no pose either.
 
 use std::collections::HashMap;
-use std::io::BufRead;
 use std::path::{Path, PathBuf};
 
 use crate::data::Dataset;
 use crate::label::teacher::{TeacherRule, ANSWERS};
-use crate::label::{io_err, LabelError};
+use crate::label::LabelError;
 
 /// The teacher's landmarks in `"world"`, as BlazePose indices: nose, left
 /// and right eye, ear, shoulder, elbow, wrist, hip, knee, ankle.
@@ -93,62 +92,33 @@ fn read_answers(footage: &Path) -> Result<HashMap<String, Landmarks>, LabelError
         .collect())
 }
 
-/// Attaches the teacher's landmarks to the labelled crops of `data`, read
-/// from `dir` by [`Dataset::read`]: each crop's file (`index.csv`) is looked
-/// up in the `teacher.jsonl` of the recording it lies in (the folder above
-/// its `crops/`). Returns how many crops got landmarks; a folder without
-/// teacher answers gives 0, which the caller reports.
-pub fn attach(data: &mut Dataset, dir: &Path) -> Result<usize, LabelError> {
-    let index = dir.join("index.csv");
-    let file = std::fs::File::open(&index).map_err(|e| io_err(&index, e))?;
+/// Attaches the teacher's landmarks to the labelled crops of `data` read
+/// from disk ([`Dataset::read`]): each crop's file is looked up in the
+/// `teacher.jsonl` of the recording it lies in (the folder above its
+/// `crops/`). Returns how many crops got landmarks; crops of a folder
+/// without teacher answers get none, which the caller reports.
+pub fn attach(data: &mut Dataset) -> Result<usize, LabelError> {
     let mut answers: HashMap<PathBuf, HashMap<String, Landmarks>> = HashMap::new();
-    let mut found: HashMap<(u32, u32), Landmarks> = HashMap::new();
-    for (i, line) in std::io::BufReader::new(file).lines().enumerate() {
-        let line = line.map_err(|e| io_err(&index, e))?;
-        if i == 0 || line.trim().is_empty() {
-            continue;
-        }
-        let bad = |message: String| LabelError::Format {
-            path: index.clone(),
-            line: i + 1,
-            message,
-        };
-        let cols: Vec<&str> = line.split(',').collect();
-        let [file, sequence, frame, ..] = cols[..] else {
-            return Err(bad("expected file,sequence,frame,...".into()));
-        };
-        let num = |s: &str| {
-            s.parse::<u32>()
-                .map_err(|_| bad(format!("{s:?} is not an integer")))
-        };
-        let key = (num(sequence)?, num(frame)?);
-        let crop = dir.join(file);
-        let (Some(crops), Some(name)) = (crop.parent(), crop.file_name()) else {
+    let mut n = 0;
+    for c in &mut data.crops {
+        let Some(file) = c.file.as_deref().filter(|_| c.theta.is_some()) else {
             continue;
         };
-        let Some(footage) = crops.parent() else {
+        let (Some(crops), Some(name)) = (file.parent(), file.file_name()) else {
             continue;
         };
-        let footage = footage.to_path_buf();
-        if !answers.contains_key(&footage) {
-            let a = read_answers(&footage)?;
-            answers.insert(footage.clone(), a);
+        let (Some(footage), Some(crops_name)) = (crops.parent(), crops.file_name()) else {
+            continue;
+        };
+        if !answers.contains_key(footage) {
+            answers.insert(footage.to_path_buf(), read_answers(footage)?);
         }
         let id = format!(
             "{}/{}",
-            crops.file_name().unwrap_or_default().to_string_lossy(),
+            crops_name.to_string_lossy(),
             name.to_string_lossy()
         );
-        if let Some(l) = answers.get(&footage).and_then(|a| a.get(&id)) {
-            found.insert(key, *l);
-        }
-    }
-    let mut n = 0;
-    for c in &mut data.crops {
-        if c.theta.is_none() {
-            continue;
-        }
-        if let Some(l) = found.get(&(c.sequence, c.frame)) {
+        if let Some(l) = answers.get(footage).and_then(|a| a.get(&id)) {
             c.landmarks = Some(Box::new(*l));
             n += 1;
         }
@@ -222,34 +192,37 @@ mod tests {
             r#"{"id": "crops/e.png", "error": "no person"}"#.to_string(),
         ];
         std::fs::write(footage.join("teacher.jsonl"), answers.join("\n")).unwrap();
-        let index = "file,sequence,frame,class,theta_image\n\
-                     ../rec/crops/a.png,0,0,person,1.0\n\
-                     ../rec/crops/b.png,0,1,person,1.0\n\
-                     ../rec/crops/c.png,0,2,person,1.0\n\
-                     ../rec/crops/d.png,0,3,person,\n\
-                     ../rec/crops/e.png,0,4,person,1.0\n";
-        std::fs::write(split.join("index.csv"), index).unwrap();
         let mut data = Dataset::default();
-        for (frame, theta) in [
-            (0, Some(1.0)),
-            (1, Some(1.0)),
-            (2, Some(1.0)),
-            (3, None),
-            (4, Some(1.0)),
-        ] {
+        for (frame, (name, theta)) in [
+            ("a", Some(1.0)),
+            ("b", Some(1.0)),
+            ("c", Some(1.0)),
+            ("d", None),
+            ("e", Some(1.0)),
+        ]
+        .into_iter()
+        .enumerate()
+        {
             data.crops.push(crate::data::Crop {
                 pixels: Vec::new(),
                 theta,
                 class: 1,
                 sequence: 0,
-                frame,
+                frame: frame as u32,
                 source: 0,
                 landmarks: None,
+                // As a split's index names its recording's crops.
+                file: Some(split.join(format!("../rec/crops/{name}.png"))),
             });
         }
-        assert_eq!(attach(&mut data, &split).unwrap(), 1);
+        // A crop generated in memory has no recording to look in.
+        data.crops.push(crate::data::Crop {
+            file: None,
+            ..data.crops[0].clone()
+        });
+        assert_eq!(attach(&mut data).unwrap(), 1);
         let got: Vec<bool> = data.crops.iter().map(|c| c.landmarks.is_some()).collect();
-        assert_eq!(got, [true, false, false, false, false]);
+        assert_eq!(got, [true, false, false, false, false, false]);
         let l = data.crops[0].landmarks.as_ref().unwrap();
         assert_eq!(&l[3..6], &[1.0, 0.5, -0.25]);
 
@@ -259,7 +232,7 @@ mod tests {
             line("crops/a.png", 0.9, true, 4),
         )
         .unwrap();
-        let e = attach(&mut data, &split).unwrap_err().to_string();
+        let e = attach(&mut data).unwrap_err().to_string();
         assert!(e.contains("ask again"), "{e}");
         std::fs::remove_dir_all(&root).unwrap();
     }

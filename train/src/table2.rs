@@ -211,6 +211,7 @@ mod tests {
                     frame: f,
                     source: 0,
                     landmarks: None,
+                    file: None,
                 });
             }
         }

@@ -219,16 +219,13 @@ fn landmark_targets(data: &Dataset, indices: &[usize], augs: &[Augment]) -> (Vec
     let mut t = Vec::with_capacity(indices.len() * crate::landmarks::LEN);
     let mut mask = Vec::with_capacity(indices.len());
     for (&i, aug) in indices.iter().zip(augs) {
-        match &data.crops[i].landmarks {
-            Some(l) if aug.flip => t.extend(crate::landmarks::mirrored(l)),
-            Some(l) => t.extend(l.iter()),
-            None => t.extend([0.0; crate::landmarks::LEN]),
-        }
-        mask.push(if data.crops[i].landmarks.is_some() {
-            1.0
-        } else {
-            0.0
-        });
+        let (l, m) = match &data.crops[i].landmarks {
+            Some(l) if aug.flip => (crate::landmarks::mirrored(l), 1.0),
+            Some(l) => (**l, 1.0),
+            None => ([0.0; crate::landmarks::LEN], 0.0),
+        };
+        t.extend(l);
+        mask.push(m);
     }
     (t, mask)
 }
@@ -360,8 +357,9 @@ impl Trainer {
             )
             .init(&device);
             let optim: ModuleOptimizer = AdamConfig::new().init();
-            match (checkpoint, &state) {
-                (Some(dir), Some(_)) => {
+            // A resumed run (there is a state) resumes the head too.
+            match checkpoint.filter(|_| state.is_some()) {
+                Some(dir) => {
                     let (m, o) = aux_checkpoint_paths(dir);
                     Some(AuxHead {
                         linear: linear
@@ -370,7 +368,7 @@ impl Trainer {
                         optim: optim.load(&o).map_err(|e| ck(&o, e.to_string()))?,
                     })
                 }
-                _ => Some(AuxHead { linear, optim }),
+                None => Some(AuxHead { linear, optim }),
             }
         } else {
             None
@@ -507,25 +505,27 @@ impl Trainer {
     }
 
     /// `loss` plus the weighted auxiliary landmark loss of the labeled
-    /// crops (`features`, the batch's first rows), and that loss's value:
+    /// crops (the batch's first rows of `features`), and that loss's value:
     /// the squared error per number, averaged over the crops that have
-    /// landmarks (0 when none has).
+    /// landmarks (0 when none has). `loss` and 0 without the head.
     fn with_aux_loss(
         &self,
         loss: Tensor<1>,
-        aux: &AuxHead,
         features: Tensor<2>,
         data: &Dataset,
         all: &[usize],
         augs: &[Augment],
     ) -> (Tensor<1>, f64) {
+        let Some(aux) = &self.aux else {
+            return (loss, 0.0);
+        };
         let nl = self.config.batch;
         let len = crate::landmarks::LEN;
         let (t, mask) = landmark_targets(data, &all[..nl], &augs[..nl]);
         let have = mask.iter().sum::<f32>().max(1.0);
         let target = Tensor::<2>::from_data(TensorData::new(t, [nl, len]), &self.device);
         let mask = Tensor::<2>::from_data(TensorData::new(mask, [nl, 1]), &self.device);
-        let diff = aux.linear.forward(features) - target;
+        let diff = aux.linear.forward(features.narrow(0, 0, nl)) - target;
         let l_a = (diff.clone() * diff * mask)
             .sum()
             .div_scalar(have * len as f32);
@@ -613,12 +613,7 @@ impl Trainer {
                 let v = l_u.clone().into_scalar::<f32>() as f64;
                 (l_mse + l_u.mul_scalar(self.config.lambda), v)
             };
-            let (loss, aux_v) = match &self.aux {
-                Some(aux) => {
-                    self.with_aux_loss(loss, aux, features.narrow(0, 0, nl), data, &all, &augs)
-                }
-                None => (loss, 0.0),
-            };
+            let (loss, aux_v) = self.with_aux_loss(loss, features, data, &all, &augs);
             self.update(loss, self.lr(it));
             acc_aux += aux_v;
             self.iteration += 1;

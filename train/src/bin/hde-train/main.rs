@@ -412,21 +412,22 @@ fn load_all(dirs: &[PathBuf]) -> Result<Dataset> {
     Ok(data)
 }
 
-/// [`load_all`] with the pose teacher's landmarks attached to the labelled
-/// crops that have them (`train --aux-landmarks`), folder by folder.
-fn load_all_with_landmarks(dirs: &[PathBuf]) -> Result<Dataset> {
-    let mut data = Dataset::default();
-    let mut total = 0;
+/// The pose teacher's landmarks on the labelled crops of `data` that have
+/// them (`train --aux-landmarks`), counted per `--data` folder.
+fn attach_landmarks(data: &mut Dataset, dirs: &[PathBuf]) -> Result<()> {
+    let n = hde_train::landmarks::attach(data).context("reading the teacher's landmarks")?;
     for (k, d) in dirs.iter().enumerate() {
-        let mut one = load(d)?;
-        let n = hde_train::landmarks::attach(&mut one, d)
-            .with_context(|| format!("reading the teacher's landmarks for {}", d.display()))?;
-        eprintln!("{}: {n} labelled crops with teacher landmarks", d.display());
-        total += n;
-        one.set_source(u16::try_from(k).context("more than 65 536 --data folders")?);
-        data.append(one);
+        let here = data
+            .crops
+            .iter()
+            .filter(|c| usize::from(c.source) == k && c.landmarks.is_some())
+            .count();
+        eprintln!(
+            "{}: {here} labelled crops with teacher landmarks",
+            d.display()
+        );
     }
-    if total == 0 {
+    if n == 0 {
         bail!(
             "--aux-landmarks: no labelled crop of the --data folders has teacher landmarks \
              (run `hde-train label DIR --teacher pose` again on their recordings with the \
@@ -434,17 +435,16 @@ fn load_all_with_landmarks(dirs: &[PathBuf]) -> Result<Dataset> {
              have none)"
         );
     }
-    Ok(data)
+    Ok(())
 }
 
 fn train(a: TrainArgs) -> Result<()> {
-    let mut data = if a.aux_landmarks > 0.0 {
-        load_all_with_landmarks(&a.data)?
-    } else {
-        load_all(&a.data)?
-    };
+    let mut data = load_all(&a.data)?;
     if a.labeled_fraction < 1.0 {
         data.keep_labels(a.labeled_fraction, a.seed);
+    }
+    if a.aux_landmarks > 0.0 {
+        attach_landmarks(&mut data, &a.data)?;
     }
     let val = load_all(&a.val)?;
     eprintln!(
