@@ -14,8 +14,6 @@
 //! XNNPACK's fp32 kernels ran the detector at 50–75 % of it here). Needs
 //! x86-64 with AVX2 and FMA; elsewhere it says so and exits.
 
-use std::time::Instant;
-
 use anyhow::{bail, Result};
 use clap::Parser;
 
@@ -36,7 +34,9 @@ struct Cli {
 }
 
 /// Chains in flight and iterations per round.
+#[cfg(target_arch = "x86_64")]
 const CHAINS: usize = 12;
+#[cfg(target_arch = "x86_64")]
 const ITERATIONS: usize = 20_000_000;
 
 #[cfg(target_arch = "x86_64")]
@@ -67,7 +67,7 @@ fn peak_gmac_per_s(rounds: usize) -> Result<f64> {
     }
     let mut best = 0f64;
     for r in 0..rounds.max(1) {
-        let start = Instant::now();
+        let start = std::time::Instant::now();
         // SAFETY: AVX2 and FMA were detected above.
         let out = unsafe { fma_round(ITERATIONS, 1.0 + r as f32) };
         let secs = start.elapsed().as_secs_f64();
