@@ -11,7 +11,7 @@
 //! lanes each, so it measures the issue rate, not a dependency chain; the
 //! figure is the best of `--rounds` rounds (the ceiling, not a typical run).
 //! A convolution engine reaches a fraction of it (ONNX Runtime's and
-//! XNNPACK's fp32 kernels ran the detector at 50–75 % of it here). Needs
+//! XNNPACK's fp32 kernels ran the detector at 50–58 % of it here). Needs
 //! x86-64 with AVX2 and FMA; elsewhere it says so and exits.
 
 use anyhow::{bail, Result};
@@ -33,49 +33,56 @@ struct Cli {
     rounds: usize,
 }
 
-/// Chains in flight and iterations per round.
+/// The measurement itself: x86-64 only.
 #[cfg(target_arch = "x86_64")]
-const CHAINS: usize = 12;
-#[cfg(target_arch = "x86_64")]
-const ITERATIONS: usize = 20_000_000;
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn fma_round(iterations: usize, seed: f32) -> f32 {
+mod x86 {
+    use anyhow::{bail, Result};
     use std::arch::x86_64::*;
-    let a = _mm256_set1_ps(0.999_999);
-    let b = _mm256_set1_ps(1e-7);
-    let mut acc = [_mm256_set1_ps(seed); CHAINS];
-    for _ in 0..iterations {
-        for c in acc.iter_mut() {
-            *c = _mm256_fmadd_ps(*c, a, b);
+
+    /// Chains in flight and iterations per round.
+    const CHAINS: usize = 12;
+    const ITERATIONS: usize = 20_000_000;
+
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn fma_round(iterations: usize, seed: f32) -> f32 {
+        // c ← 0.999999 c + 1e-7 stays near 0.1: no overflow, no denormals.
+        let a = _mm256_set1_ps(0.999_999);
+        let b = _mm256_set1_ps(1e-7);
+        let mut acc = [_mm256_set1_ps(seed); CHAINS];
+        for _ in 0..iterations {
+            for c in acc.iter_mut() {
+                *c = _mm256_fmadd_ps(*c, a, b);
+            }
         }
+        let mut sum = _mm256_setzero_ps();
+        for c in acc {
+            sum = _mm256_add_ps(sum, c);
+        }
+        let mut lanes = [0f32; 8];
+        _mm256_storeu_ps(lanes.as_mut_ptr(), sum);
+        lanes.iter().sum()
     }
-    let mut sum = _mm256_setzero_ps();
-    for c in acc {
-        sum = _mm256_add_ps(sum, c);
+
+    /// The best round's multiply-accumulates per second, in billions.
+    pub fn peak_gmac_per_s(rounds: usize) -> Result<f64> {
+        if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
+            bail!("this CPU has no AVX2 + FMA: the ceiling this example measures does not apply");
+        }
+        let mut best = 0f64;
+        for r in 0..rounds.max(1) {
+            let start = std::time::Instant::now();
+            // SAFETY: AVX2 and FMA were detected above.
+            let out = unsafe { fma_round(ITERATIONS, 1.0 + r as f32) };
+            let secs = start.elapsed().as_secs_f64();
+            std::hint::black_box(out);
+            best = best.max((ITERATIONS * CHAINS * 8) as f64 / secs / 1e9);
+        }
+        Ok(best)
     }
-    let mut lanes = [0f32; 8];
-    _mm256_storeu_ps(lanes.as_mut_ptr(), sum);
-    lanes.iter().sum()
 }
 
 #[cfg(target_arch = "x86_64")]
-fn peak_gmac_per_s(rounds: usize) -> Result<f64> {
-    if !(is_x86_feature_detected!("avx2") && is_x86_feature_detected!("fma")) {
-        bail!("this CPU has no AVX2 + FMA: the ceiling this example measures does not apply");
-    }
-    let mut best = 0f64;
-    for r in 0..rounds.max(1) {
-        let start = std::time::Instant::now();
-        // SAFETY: AVX2 and FMA were detected above.
-        let out = unsafe { fma_round(ITERATIONS, 1.0 + r as f32) };
-        let secs = start.elapsed().as_secs_f64();
-        std::hint::black_box(out);
-        best = best.max((ITERATIONS * CHAINS * 8) as f64 / secs / 1e9);
-    }
-    Ok(best)
-}
+use x86::peak_gmac_per_s;
 
 #[cfg(not(target_arch = "x86_64"))]
 fn peak_gmac_per_s(_rounds: usize) -> Result<f64> {

@@ -15,6 +15,7 @@
 //! ([`crate::label::teacher::TeacherRule`]): a crop whose label was cleared by eye,
 //! or whose teacher answer was refused, teaches no pose either.
 
+use std::collections::hash_map::Entry;
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
@@ -110,15 +111,16 @@ pub fn attach(data: &mut Dataset) -> Result<usize, LabelError> {
         let (Some(footage), Some(crops_name)) = (crops.parent(), crops.file_name()) else {
             continue;
         };
-        if !answers.contains_key(footage) {
-            answers.insert(footage.to_path_buf(), read_answers(footage)?);
-        }
+        let here = match answers.entry(footage.to_path_buf()) {
+            Entry::Occupied(e) => e.into_mut(),
+            Entry::Vacant(e) => e.insert(read_answers(footage)?),
+        };
         let id = format!(
             "{}/{}",
             crops_name.to_string_lossy(),
             name.to_string_lossy()
         );
-        if let Some(l) = answers.get(footage).and_then(|a| a.get(&id)) {
+        if let Some(l) = here.get(&id) {
             c.landmarks = Some(Box::new(*l));
             n += 1;
         }
