@@ -194,6 +194,9 @@ impl Config {
             elevation_deg: (y.elevation_deg[0], y.elevation_deg[1]),
             hfov_deg: y.hfov_deg,
             noise: y.noise,
+            // The look the bundled models and the daemon's tests were made
+            // with; the street look is an option of training sets only.
+            look: hde_scene::Look::Blocks,
         }
     }
 }

@@ -1,4 +1,6 @@
-//! Actor geometry: articulated boxes with per-face colours.
+//! Actor geometry: articulated boxes with per-face colours (rendered as
+//! boxes, or in the [`Look::Street`](crate::Look::Street) look as the
+//! ellipsoids inscribed in them).
 //!
 //! A person faces +x in its own frame: feet and nose point forward, the face
 //! (skin, eyes) is on the front of the head and hair, of a colour that stands
@@ -25,9 +27,19 @@ pub struct Part {
     pub rotation: UnitQuaternion<f64>,
     /// Half extents along the part's own axes.
     pub half: Vector3<f64>,
-    /// Colours of the faces +x, −x, +y, −y, +z, −z.
+    /// Colours of the faces +x, −x, +y, −y, +z, −z (of a round part: of
+    /// the surface whose normal points most along each axis).
     pub colors: [Rgb; 6],
+    /// Rendered as the ellipsoid inscribed in the box instead of the box
+    /// (whose half extents are then [`ROUND_SCALE`] × the block's).
+    pub round: bool,
 }
+
+/// A round part's box is its block's scaled by this, so that the inscribed
+/// ellipsoid has the block's silhouette area (π/4 of the box's: 1/√(π/4));
+/// neighbouring limb segments then overlap at the joints instead of
+/// narrowing to points.
+pub const ROUND_SCALE: f64 = 1.128;
 
 impl Part {
     /// The eight corners in the world.
@@ -62,9 +74,26 @@ pub struct Appearance {
     pub hair: Rgb,
     /// Person: shoes; car: tyres.
     pub shoes: Rgb,
+    /// What the [`Look::Street`](crate::Look::Street) look adds (nothing
+    /// in the default look).
+    pub dress: Dress,
 }
 
-fn color(rng: &mut ChaCha8Rng, palette: &[Rgb]) -> Rgb {
+/// The street look's additions to an actor.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Dress {
+    /// Parts are ellipsoids (persons of the street look), not boxes.
+    pub round: bool,
+    /// A coat over the shirt: its colour (also the torso's and sleeves'),
+    /// its skirt hanging over the thighs.
+    pub coat: Option<Rgb>,
+    /// A backpack on the back (−x): its colour.
+    pub backpack: Option<Rgb>,
+    /// A brimmed hat: its colour.
+    pub hat: Option<Rgb>,
+}
+
+pub(crate) fn color(rng: &mut ChaCha8Rng, palette: &[Rgb]) -> Rgb {
     let base = palette[rng.random_range(0..palette.len())];
     let j = |c: f32, rng: &mut ChaCha8Rng| (c * rand_range(rng, 0.8, 1.2) as f32).clamp(0.0, 255.0);
     [j(base[0], rng), j(base[1], rng), j(base[2], rng)]
@@ -88,7 +117,7 @@ const TROUSERS: &[Rgb] = &[
     [70.0, 70.0, 75.0],
     [150.0, 130.0, 100.0],
 ];
-const SKIN: &[Rgb] = &[
+pub(crate) const SKIN: &[Rgb] = &[
     [240.0, 200.0, 170.0],
     [200.0, 150.0, 110.0],
     [140.0, 95.0, 65.0],
@@ -122,7 +151,7 @@ fn distance(a: Rgb, b: Rgb) -> f32 {
 }
 
 /// A hair colour that stands out from `skin` by [`HAIR_SKIN_CONTRAST`].
-fn hair_for(skin: Rgb, rng: &mut ChaCha8Rng) -> Rgb {
+pub(crate) fn hair_for(skin: Rgb, rng: &mut ChaCha8Rng) -> Rgb {
     let apart: Vec<Rgb> = HAIR
         .iter()
         .copied()
@@ -180,6 +209,7 @@ impl Appearance {
                             [110.0, 60.0, 30.0],
                         ],
                     ),
+                    dress: Dress::default(),
                 }
             }
             ActorKind::Car => {
@@ -192,6 +222,7 @@ impl Appearance {
                     skin: [0.0; 3],
                     hair: [0.0; 3],
                     shoes: [20.0, 20.0, 20.0],
+                    dress: Dress::default(),
                 }
             }
         }
@@ -204,16 +235,19 @@ struct Builder {
     origin: Translation3<f64>,
     yaw: UnitQuaternion<f64>,
     parts: Vec<Part>,
+    round: bool,
 }
 
 impl Builder {
     /// A box centred at `c` (local), rotated by `r` (local), half size `h`.
     fn add(&mut self, c: Vector3<f64>, r: UnitQuaternion<f64>, h: Vector3<f64>, colors: [Rgb; 6]) {
+        let h = if self.round { h * ROUND_SCALE } else { h };
         self.parts.push(Part {
             centre: self.origin * Point3::from(self.yaw * c),
             rotation: self.yaw * r,
             half: h,
             colors,
+            round: self.round,
         });
     }
 
@@ -249,6 +283,7 @@ pub(crate) fn parts(actor: &ActorState, look: &Appearance) -> Vec<Part> {
         origin: Translation3::new(actor.x, actor.y, 0.0),
         yaw: UnitQuaternion::from_axis_angle(&Vector3::z_axis(), actor.heading),
         parts: Vec::with_capacity(24),
+        round: look.dress.round,
     };
     match actor.kind {
         ActorKind::Person => person(&mut b, actor, look),
@@ -353,6 +388,47 @@ fn person(b: &mut Builder, actor: &ActorState, look: &Appearance) {
         Vector3::new(0.02, 0.018, 0.03) * k,
         uniform(nose),
     );
+    if look.dress.round {
+        // Shoulders: without them the rounded torso is an egg.
+        b.add(
+            Vector3::new(0.0, 0.0, shoulder_z - 0.04 * k),
+            none,
+            Vector3::new(0.11, 0.25, 0.07) * k,
+            uniform(look.primary),
+        );
+    }
+    if let Some(coat) = look.dress.coat {
+        // The coat's skirt, from the waist over the upper thighs.
+        b.add(
+            Vector3::new(0.0, 0.0, hip_z - 0.1 * k),
+            none,
+            Vector3::new(0.135, 0.215, 0.17) * k,
+            uniform(coat),
+        );
+    }
+    if let Some(hat) = look.dress.hat {
+        // Crown over the hair cap, a brim all round.
+        b.add(
+            Vector3::new(-0.005 * k, 0.0, head_z + 0.15 * k),
+            none,
+            Vector3::new(0.1, 0.095, 0.06) * k,
+            uniform(hat),
+        );
+        b.add(
+            Vector3::new(0.0, 0.0, head_z + 0.1 * k),
+            none,
+            Vector3::new(0.16, 0.15, 0.012) * k,
+            uniform(hat),
+        );
+    }
+    if let Some(pack) = look.dress.backpack {
+        b.add(
+            Vector3::new(-0.17 * k, 0.0, torso_z + 0.06 * k),
+            none,
+            Vector3::new(0.07, 0.16, 0.2) * k,
+            uniform(pack),
+        );
+    }
 }
 
 fn car(b: &mut Builder, actor: &ActorState, look: &Appearance) {

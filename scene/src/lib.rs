@@ -6,6 +6,11 @@
 //! a deterministic function of the seed and the frame index, so a restarted
 //! capture process renders the very same frame for the same index.
 //!
+//! Actors are drawn in a [`Look`]: articulated boxes (the default, what every
+//! bundled model was trained and tested on) or the street look, rounded
+//! people in street clothes with a companion now and then (a training-set
+//! option; `street.rs` says what it adds).
+//!
 //! The daemon's synthetic source renders straight into a loaned shared-memory
 //! frame; the trainer renders sequences for its datasets. Both read the
 //! ground truth from [`FrameState::truth`]: the actor's exact box, its ground
@@ -28,10 +33,11 @@ mod camera;
 mod geometry;
 mod motion;
 mod render;
+mod street;
 mod texture;
 
 pub use camera::{look_at, PinholeCamera};
-pub use geometry::{Appearance, Part};
+pub use geometry::{Appearance, Dress, Part, ROUND_SCALE};
 pub use motion::{ActorState, CameraRig};
 
 use nalgebra::{Point3, Vector3};
@@ -71,6 +77,36 @@ impl ActorKind {
     }
 }
 
+/// How actors are drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Look {
+    /// Articulated boxes in saturated colours, alone on the ground: the look
+    /// every bundled model and test was made with.
+    #[default]
+    Blocks,
+    /// Persons rounded, in street clothes, coats and bags, some with a
+    /// companion beside them (`street.rs`); cars as in `Blocks`.
+    Street,
+}
+
+impl Look {
+    /// Every look.
+    pub const ALL: [Look; 2] = [Look::Blocks, Look::Street];
+
+    /// Lower-case name ("blocks", "street").
+    pub fn name(self) -> &'static str {
+        match self {
+            Look::Blocks => "blocks",
+            Look::Street => "street",
+        }
+    }
+
+    /// The look [`name`](Self::name) gives `name` for, if any.
+    pub fn from_name(name: &str) -> Option<Look> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+}
+
 /// Parameters of a scene. Ranges are `(min, max)`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SceneConfig {
@@ -92,6 +128,8 @@ pub struct SceneConfig {
     pub hfov_deg: f64,
     /// Standard deviation of additive pixel noise (0–255 scale).
     pub noise: f64,
+    /// How the actors are drawn.
+    pub look: Look,
 }
 
 impl Default for SceneConfig {
@@ -106,6 +144,7 @@ impl Default for SceneConfig {
             elevation_deg: (15.0, 60.0),
             hfov_deg: 60.0,
             noise: 2.0,
+            look: Look::Blocks,
         }
     }
 }
@@ -201,6 +240,7 @@ pub struct Scene {
     motion: motion::Simulator,
     zbuf: Vec<f32>,
     lighting: render::Lighting,
+    companion: Option<street::Companion>,
 }
 
 impl Scene {
@@ -267,11 +307,21 @@ impl Scene {
         )?;
 
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        let appearance = Appearance::random(cfg.actor, &mut rng);
+        // The default look draws exactly what it always drew; the street
+        // look's extra draws come after the motion's seed.
+        let appearance = match cfg.look {
+            Look::Blocks => Appearance::random(cfg.actor, &mut rng),
+            Look::Street => street::appearance(cfg.actor, &mut rng),
+        };
         let ground = texture::Ground::random(&mut rng);
         let lighting = render::Lighting::random(&mut rng);
         let motion = motion::Simulator::new(&cfg, rng.random());
+        let companion = match cfg.look {
+            Look::Blocks => None,
+            Look::Street => street::Companion::random(cfg.actor, &mut rng),
+        };
         Ok(Scene {
+            companion,
             zbuf: vec![f32::INFINITY; (cfg.width * cfg.height) as usize],
             cfg,
             appearance,
@@ -323,7 +373,11 @@ impl Scene {
                 height: self.cfg.height,
             });
         }
-        let parts = geometry::parts(&state.actor, &self.appearance);
+        let mut parts = geometry::parts(&state.actor, &self.appearance);
+        if let Some(companion) = &self.companion {
+            let (actor, look) = companion.at(&state.actor);
+            parts.extend(geometry::parts(&actor, look));
+        }
         render::frame(
             &render::Target {
                 width: w,

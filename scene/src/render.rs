@@ -1,5 +1,6 @@
 //! Software renderer: ray-cast ground and sky per pixel, z-buffered flat
-//! shaded boxes for the actor, a soft contact shadow and sensor noise.
+//! shaded boxes (or ray-cast, smoothly shaded ellipsoids) for the actor, a
+//! soft contact shadow and sensor noise.
 
 use nalgebra::{Point3, Vector3};
 use rand_chacha::ChaCha8Rng;
@@ -106,6 +107,10 @@ pub(crate) fn frame(
     }
     zbuf.fill(f32::INFINITY);
     for part in parts {
+        if part.round {
+            raster_ellipsoid(t, out, zbuf, cam, light, part);
+            continue;
+        }
         let corners = part.corners();
         let cam_pts: [Vector3<f64>; 8] = corners.map(|p| cam.to_camera(&p));
         if cam_pts.iter().any(|p| p.z < 0.05) {
@@ -149,6 +154,74 @@ pub(crate) fn frame(
                     let n = ((h >> (16 * k)) & 0xFFFF) as f32 - 32767.5;
                     *ch = (*ch as f32 + n * amp).clamp(0.0, 255.0) as u8;
                 }
+            }
+        }
+    }
+}
+
+/// Ray-casts the ellipsoid inscribed in `part`'s box at the pixels of its
+/// box's projection: depth-tested, shaded by its normal, coloured by the
+/// box face its surface point lies under (the axis its normal points most
+/// along).
+fn raster_ellipsoid(
+    t: &Target,
+    out: &mut [u8],
+    zbuf: &mut [f32],
+    cam: &PinholeCamera,
+    light: &Lighting,
+    part: &Part,
+) {
+    let mut bounds = (
+        f64::INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for corner in part.corners() {
+        let Some((u, v)) = cam.project(&corner) else {
+            return; // never happens for a followed actor; refuse to clip
+        };
+        bounds = (
+            bounds.0.min(u),
+            bounds.1.min(v),
+            bounds.2.max(u),
+            bounds.3.max(v),
+        );
+    }
+    let min_x = bounds.0.ceil().max(0.0) as i64;
+    let max_x = bounds.2.floor().min(t.width as f64 - 1.0) as i64;
+    let min_y = bounds.1.ceil().max(0.0) as i64;
+    let max_y = bounds.3.floor().min(t.height as f64 - 1.0) as i64;
+    let inverse = part.rotation.inverse();
+    // In the ellipsoid's own frame, scaled to the unit sphere.
+    let origin = (inverse * (cam.centre() - part.centre)).component_div(&part.half);
+    let gain = light.gain;
+    for y in min_y..=max_y {
+        for x in min_x..=max_x {
+            let d = cam.ray(x as f64, y as f64);
+            let dl = (inverse * d).component_div(&part.half);
+            let (a, b, c) = (dl.dot(&dl), origin.dot(&dl), origin.dot(&origin) - 1.0);
+            let disc = b * b - a * c;
+            if disc < 0.0 {
+                continue;
+            }
+            // The ray's camera-z component is 1, so `depth` is the hit's depth.
+            let depth = (-b - disc.sqrt()) / a;
+            let i = y as usize * t.width + x as usize;
+            if depth <= 0.05 || depth as f32 >= zbuf[i] {
+                continue;
+            }
+            zbuf[i] = depth as f32;
+            let p = origin + dl * depth;
+            let axis = (0..3)
+                .max_by(|&m, &n| p[m].abs().total_cmp(&p[n].abs()))
+                .unwrap_or(0);
+            let base = part.colors[2 * axis + usize::from(p[axis] < 0.0)];
+            let n = (part.rotation * p.component_div(&part.half)).normalize();
+            let shade = light.ambient + (1.0 - light.ambient) * n.dot(&light.sun).max(0.0) as f32;
+            let o = y as usize * t.stride + x as usize * 3;
+            for (ch, b) in out[o..o + 3].iter_mut().zip(base) {
+                *ch = (b * shade * gain).clamp(0.0, 255.0) as u8;
             }
         }
     }
@@ -198,5 +271,91 @@ fn raster_triangle(
                 out[o..o + 3].copy_from_slice(&rgb);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{Rotation3, UnitQuaternion};
+
+    fn camera() -> PinholeCamera {
+        // Looking along +y from 10 m back, x right, z up.
+        PinholeCamera {
+            fx: 400.0,
+            fy: 400.0,
+            cx: 100.0,
+            cy: 100.0,
+            width: 200,
+            height: 200,
+            rotation: Rotation3::from_matrix_unchecked(nalgebra::Matrix3::new(
+                1.0, 0.0, 0.0, //
+                0.0, 0.0, 1.0, //
+                0.0, -1.0, 0.0,
+            )),
+            translation: Vector3::new(0.0, -10.0, 0.0),
+        }
+    }
+
+    fn draw(part: &Part) -> Vec<u8> {
+        let t = Target {
+            width: 200,
+            height: 200,
+            stride: 600,
+        };
+        let light = Lighting {
+            sun: Vector3::new(0.0, -1.0, 0.0),
+            ambient: 1.0,
+            gain: 1.0,
+        };
+        let mut out = vec![0u8; 200 * 200 * 3];
+        let mut zbuf = vec![f32::INFINITY; 200 * 200];
+        raster_ellipsoid(&t, &mut out, &mut zbuf, &camera(), &light, part);
+        out
+    }
+
+    fn part(half: Vector3<f64>, colors: [[f32; 3]; 6]) -> Part {
+        Part {
+            centre: Point3::origin(),
+            rotation: UnitQuaternion::identity(),
+            half,
+            colors,
+            round: true,
+        }
+    }
+
+    #[test]
+    fn an_ellipsoid_covers_its_projected_ellipse() {
+        // Half extents 1 m (x) and 0.5 m (z) at 10 m: an ellipse of about
+        // 40 × 20 px half axes (slightly more: the silhouette of a sphere
+        // seen from 10 m is a little wider than its radius).
+        let out = draw(&part(Vector3::new(1.0, 1.0, 0.5), [[200.0; 3]; 6]));
+        let lit = out.chunks_exact(3).filter(|p| p[0] > 0).count() as f64;
+        let ellipse = std::f64::consts::PI * 40.0 * 20.0;
+        assert!(
+            (lit / ellipse - 1.0).abs() < 0.03,
+            "{lit} px against {ellipse}"
+        );
+        // Nothing outside the ellipse's box.
+        for (i, p) in out.chunks_exact(3).enumerate() {
+            let (u, v) = ((i % 200) as f64 - 100.0, (i / 200) as f64 - 100.0);
+            if p[0] > 0 {
+                assert!(u.abs() <= 42.0 && v.abs() <= 21.0, "pixel at {u}, {v}");
+            }
+        }
+    }
+
+    #[test]
+    fn an_ellipsoid_takes_the_colour_of_the_face_it_lies_under() {
+        // The camera sees the −y face; +z (top) and −z (bottom) beyond 45°
+        // of latitude show their own colours.
+        let mut colors = [[10.0; 3]; 6];
+        colors[3] = [100.0; 3]; // −y, facing the camera
+        colors[4] = [200.0; 3]; // +z, the top
+        let out = draw(&part(Vector3::new(1.0, 1.0, 1.0), colors));
+        let at = |u: usize, v: usize| out[(v * 200 + u) * 3];
+        assert_eq!(at(100, 100), 100, "the centre lies under the −y face");
+        assert_eq!(at(100, 65), 200, "near the top: +z");
+        assert_eq!(at(100, 135), 10, "near the bottom: −z");
     }
 }

@@ -2,7 +2,7 @@
 //! flags that say which synthetic sequences to render (or replay).
 
 use clap::Args;
-use hde_scene::ActorKind;
+use hde_scene::{ActorKind, Look};
 
 use crate::data::SyntheticSpec;
 
@@ -40,6 +40,12 @@ pub struct SyntheticArgs {
     /// (within 1–89).
     #[arg(long, value_name = "MIN,MAX", default_value = "5,75", value_parser = min_max)]
     pub elevation_deg: (f64, f64),
+    /// How actors are drawn: `blocks` (articulated boxes in saturated
+    /// colours; every bundled model's look) or `street` (persons rounded,
+    /// in street clothes, coats and bags, some with a companion beside
+    /// them; cars unchanged).
+    #[arg(long, default_value = "blocks", value_parser = look)]
+    pub look: Look,
 }
 
 impl SyntheticArgs {
@@ -55,6 +61,7 @@ impl SyntheticArgs {
             actors: self.actors.clone(),
             range_m: self.range_m,
             elevation_deg: self.elevation_deg,
+            look: self.look,
             ..SyntheticSpec::default()
         }
     }
@@ -64,6 +71,11 @@ impl SyntheticArgs {
 pub fn actor_kind(s: &str) -> Result<ActorKind, String> {
     ActorKind::from_name(s)
         .ok_or_else(|| format!("{s:?} is not an actor kind: expected person or car"))
+}
+
+/// A look by name (`blocks`, `street`).
+pub fn look(s: &str) -> Result<Look, String> {
+    Look::from_name(s).ok_or_else(|| format!("{s:?} is not a look: expected blocks or street"))
 }
 
 /// `MIN,MAX`: two numbers separated by a comma.

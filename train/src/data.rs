@@ -22,7 +22,7 @@
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
 
-use hde_scene::{ActorKind, Scene, SceneConfig};
+use hde_scene::{ActorKind, Look, Scene, SceneConfig};
 use hde_shm_types::{PixelBox, CROP_SIZE};
 use hde_vision::crop::{crop_to_vec, BoxLimits, FrameView};
 use rand::{Rng, SeedableRng};
@@ -153,6 +153,8 @@ pub struct SyntheticSpec {
     pub elevation_deg: (f64, f64),
     /// Actors, taken in turn: sequence `i` shows `actors[i % len]`.
     pub actors: Vec<ActorKind>,
+    /// How the actors are drawn.
+    pub look: Look,
 }
 
 impl SyntheticSpec {
@@ -172,6 +174,7 @@ impl SyntheticSpec {
             range_m: self.range_m,
             elevation_deg: self.elevation_deg,
             noise: 1.0 + (seed % 5) as f64,
+            look: self.look,
             ..SceneConfig::default()
         }
     }
@@ -190,6 +193,7 @@ impl Default for SyntheticSpec {
             range_m: (5.0, 60.0),
             elevation_deg: (5.0, 75.0),
             actors: vec![ActorKind::Person, ActorKind::Car],
+            look: Look::Blocks,
         }
     }
 }
