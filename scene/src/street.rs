@@ -121,6 +121,9 @@ impl Companion {
         if kind != ActorKind::Person || !rng.random_bool(0.4) {
             return None;
         }
+        // Any direction. ±3.14, not ±π: the sets `docs/footage.md` measured
+        // were rendered so, and render again byte for byte.
+        #[allow(clippy::approx_constant)]
         let (r, a) = (rand_range(rng, 0.7, 2.0), rand_range(rng, -3.14, 3.14));
         Some(Companion {
             look: appearance(ActorKind::Person, rng),

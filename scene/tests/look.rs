@@ -1,6 +1,8 @@
 //! The looks: the default one draws exactly what every bundled model and
 //! test was made with, and the street look changes persons only.
 
+#![allow(clippy::unwrap_used)]
+
 use hde_scene::{ActorKind, Look, Scene, SceneConfig};
 
 fn frame(actor: ActorKind, seed: u64, index: u64, look: Look) -> Vec<u8> {
