@@ -388,10 +388,35 @@ fn person(b: &mut Builder, actor: &ActorState, look: &Appearance) {
         Vector3::new(0.02, 0.018, 0.03) * k,
         uniform(nose),
     );
+    dress(
+        b,
+        look,
+        Heights {
+            hip: hip_z,
+            torso: torso_z,
+            shoulder: shoulder_z,
+            head: head_z,
+        },
+    );
+}
+
+/// Heights above the ground of a person's joints and parts (metres).
+struct Heights {
+    hip: f64,
+    torso: f64,
+    shoulder: f64,
+    head: f64,
+}
+
+/// What the street look adds to a person (`street.rs`): shoulders under the
+/// rounded torso, a coat's skirt, a hat, a backpack.
+fn dress(b: &mut Builder, look: &Appearance, at: Heights) {
+    let k = look.scale;
+    let none = UnitQuaternion::identity();
     if look.dress.round {
         // Shoulders: without them the rounded torso is an egg.
         b.add(
-            Vector3::new(0.0, 0.0, shoulder_z - 0.04 * k),
+            Vector3::new(0.0, 0.0, at.shoulder - 0.04 * k),
             none,
             Vector3::new(0.11, 0.25, 0.07) * k,
             uniform(look.primary),
@@ -400,7 +425,7 @@ fn person(b: &mut Builder, actor: &ActorState, look: &Appearance) {
     if let Some(coat) = look.dress.coat {
         // The coat's skirt, from the waist over the upper thighs.
         b.add(
-            Vector3::new(0.0, 0.0, hip_z - 0.1 * k),
+            Vector3::new(0.0, 0.0, at.hip - 0.1 * k),
             none,
             Vector3::new(0.135, 0.215, 0.17) * k,
             uniform(coat),
@@ -409,13 +434,13 @@ fn person(b: &mut Builder, actor: &ActorState, look: &Appearance) {
     if let Some(hat) = look.dress.hat {
         // Crown over the hair cap, a brim all round.
         b.add(
-            Vector3::new(-0.005 * k, 0.0, head_z + 0.15 * k),
+            Vector3::new(-0.005 * k, 0.0, at.head + 0.15 * k),
             none,
             Vector3::new(0.1, 0.095, 0.06) * k,
             uniform(hat),
         );
         b.add(
-            Vector3::new(0.0, 0.0, head_z + 0.1 * k),
+            Vector3::new(0.0, 0.0, at.head + 0.1 * k),
             none,
             Vector3::new(0.16, 0.15, 0.012) * k,
             uniform(hat),
@@ -423,7 +448,7 @@ fn person(b: &mut Builder, actor: &ActorState, look: &Appearance) {
     }
     if let Some(pack) = look.dress.backpack {
         b.add(
-            Vector3::new(-0.17 * k, 0.0, torso_z + 0.06 * k),
+            Vector3::new(-0.17 * k, 0.0, at.torso + 0.06 * k),
             none,
             Vector3::new(0.07, 0.16, 0.2) * k,
             uniform(pack),
