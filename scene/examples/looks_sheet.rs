@@ -23,16 +23,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     for (row, look) in [Look::Blocks, Look::Street].into_iter().enumerate() {
         for n in 0..count {
             // The real footage's sizes: persons 60-145 px tall.
-            let mut cfg = SceneConfig {
+            let cfg = SceneConfig {
                 seed: first + n as u64,
                 width: 480,
                 height: 360,
                 actor: ActorKind::Person,
                 range_m: (6.0, 12.0),
                 elevation_deg: (5.0, 35.0),
+                look,
                 ..SceneConfig::default()
             };
-            cfg.look = look;
             let (w, h) = (cfg.width as usize, cfg.height as usize);
             let mut scene = Scene::new(cfg)?;
             let state = scene.state_at(30);

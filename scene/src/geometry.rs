@@ -582,6 +582,35 @@ mod tests {
     }
 
     #[test]
+    fn a_dressed_person_is_round_with_its_extras_after_the_blocks_parts() {
+        let plain = look(3);
+        let blocks = parts(&walker(1.0, 0.4), &plain);
+        assert!(blocks.iter().all(|p| !p.round));
+        let dressed = Appearance {
+            dress: Dress {
+                round: true,
+                coat: Some([1.0; 3]),
+                backpack: Some([2.0; 3]),
+                hat: Some([3.0; 3]),
+            },
+            ..plain
+        };
+        let round = parts(&walker(1.0, 0.4), &dressed);
+        // Shoulders, the coat's skirt, the hat's crown and brim, the pack.
+        assert_eq!(round.len(), blocks.len() + 5);
+        for (r, b) in round.iter().zip(&blocks) {
+            assert!(r.round);
+            assert_eq!((r.centre, r.rotation), (b.centre, b.rotation));
+            assert!((r.half - b.half * ROUND_SCALE).norm() < 1e-12);
+        }
+        let colour = |i: usize| round[blocks.len() + i].colors[0];
+        assert_eq!(
+            [colour(1), colour(2), colour(3), colour(4)],
+            [[1.0; 3], [3.0; 3], [3.0; 3], [2.0; 3]]
+        );
+    }
+
+    #[test]
     fn the_leg_swinging_forwards_bends_its_knee_most_and_a_standing_one_not_at_all() {
         // phase π: the +1 leg's hip angle sin(phase) is decreasing (swinging
         // forwards), the −1 leg bears weight.

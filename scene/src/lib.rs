@@ -307,8 +307,10 @@ impl Scene {
         )?;
 
         let mut rng = ChaCha8Rng::seed_from_u64(cfg.seed);
-        // The default look draws exactly what it always drew; the street
-        // look's extra draws come after the motion's seed.
+        // The default look draws exactly what it always drew. The street
+        // look draws its persons' appearance from the same stream (so its
+        // ground, light and path differ from the default's for the same
+        // seed) and its companion after the motion's seed.
         let appearance = match cfg.look {
             Look::Blocks => Appearance::random(cfg.actor, &mut rng),
             Look::Street => street::appearance(cfg.actor, &mut rng),

@@ -188,16 +188,16 @@ fn raster_ellipsoid(
             bounds.3.max(v),
         );
     }
-    let min_x = bounds.0.ceil().max(0.0) as i64;
-    let max_x = bounds.2.floor().min(t.width as f64 - 1.0) as i64;
-    let min_y = bounds.1.ceil().max(0.0) as i64;
-    let max_y = bounds.3.floor().min(t.height as f64 - 1.0) as i64;
+    let (xs, ys) = (
+        pixel_span(bounds.0, bounds.2, t.width),
+        pixel_span(bounds.1, bounds.3, t.height),
+    );
     let inverse = part.rotation.inverse();
     // In the ellipsoid's own frame, scaled to the unit sphere.
     let origin = (inverse * (cam.centre() - part.centre)).component_div(&part.half);
     let gain = light.gain;
-    for y in min_y..=max_y {
-        for x in min_x..=max_x {
+    for y in ys {
+        for x in xs.clone() {
             let d = cam.ray(x as f64, y as f64);
             let dl = (inverse * d).component_div(&part.half);
             let (a, b, c) = (dl.dot(&dl), origin.dot(&dl), origin.dot(&origin) - 1.0);
@@ -227,6 +227,12 @@ fn raster_ellipsoid(
     }
 }
 
+/// The pixel indices whose centres lie in `[lo, hi]` (pixel-index
+/// coordinates), clipped to an image `size` pixels wide.
+fn pixel_span(lo: f64, hi: f64, size: usize) -> std::ops::RangeInclusive<i64> {
+    lo.ceil().max(0.0) as i64..=hi.floor().min(size as f64 - 1.0) as i64
+}
+
 /// Fills the pixels whose centres lie inside the triangle, with depth test
 /// (depth interpolated as 1/z, exact for planar faces).
 fn raster_triangle(
@@ -243,19 +249,17 @@ fn raster_triangle(
     if area.abs() < 1e-12 {
         return;
     }
-    let min_x = x0.min(x1).min(x2).ceil().max(0.0) as i64;
-    let max_x = x0.max(x1).max(x2).floor().min(t.width as f64 - 1.0) as i64;
-    let min_y = y0.min(y1).min(y2).ceil().max(0.0) as i64;
-    let max_y = y0.max(y1).max(y2).floor().min(t.height as f64 - 1.0) as i64;
+    let xs = pixel_span(x0.min(x1).min(x2), x0.max(x1).max(x2), t.width);
+    let ys = pixel_span(y0.min(y1).min(y2), y0.max(y1).max(y2), t.height);
     let rgb = [
         col[0].clamp(0.0, 255.0) as u8,
         col[1].clamp(0.0, 255.0) as u8,
         col[2].clamp(0.0, 255.0) as u8,
     ];
     let (iz0, iz1, iz2) = (1.0 / z0, 1.0 / z1, 1.0 / z2);
-    for y in min_y..=max_y {
+    for y in ys {
         let py = y as f64;
-        for x in min_x..=max_x {
+        for x in xs.clone() {
             let px = x as f64;
             let w0 = ((x1 - px) * (y2 - py) - (x2 - px) * (y1 - py)) / area;
             let w1 = ((x2 - px) * (y0 - py) - (x0 - px) * (y2 - py)) / area;
@@ -325,24 +329,29 @@ mod tests {
     }
 
     #[test]
-    fn an_ellipsoid_covers_its_projected_ellipse() {
-        // Half extents 1 m (x) and 0.5 m (z) at 10 m: an ellipse of about
-        // 40 × 20 px half axes (slightly more: the silhouette of a sphere
-        // seen from 10 m is a little wider than its radius).
+    fn an_ellipsoid_covers_exactly_its_silhouette() {
+        // Half extents a = 1 m (x), b = 1 m (y, along the view), c = 0.5 m
+        // (z) at d = 10 m on the optical axis: the tangent cone meets the
+        // image in the ellipse of half axes f·a/√(d² − b²) and f·c/√(d² −
+        // b²) (40.2 × 20.1 px), and a pixel is drawn exactly when its
+        // centre lies inside it.
         let out = draw(&part(Vector3::new(1.0, 1.0, 0.5), [[200.0; 3]; 6]));
-        let lit = out.chunks_exact(3).filter(|p| p[0] > 0).count() as f64;
-        let ellipse = std::f64::consts::PI * 40.0 * 20.0;
-        assert!(
-            (lit / ellipse - 1.0).abs() < 0.03,
-            "{lit} px against {ellipse}"
-        );
-        // Nothing outside the ellipse's box.
+        let root = (10.0f64 * 10.0 - 1.0).sqrt();
+        let (ha, hc) = (400.0 / root, 400.0 * 0.5 / root);
+        let mut lit = 0;
         for (i, p) in out.chunks_exact(3).enumerate() {
             let (u, v) = ((i % 200) as f64 - 100.0, (i / 200) as f64 - 100.0);
-            if p[0] > 0 {
-                assert!(u.abs() <= 42.0 && v.abs() <= 21.0, "pixel at {u}, {v}");
+            let q = (u / ha).powi(2) + (v / hc).powi(2);
+            lit += usize::from(p[0] > 0);
+            if (q - 1.0).abs() > 1e-9 {
+                assert_eq!(p[0] > 0, q < 1.0, "pixel at {u}, {v}: q = {q}");
             }
         }
+        let area = std::f64::consts::PI * ha * hc;
+        assert!(
+            (lit as f64 / area - 1.0).abs() < 0.01,
+            "{lit} px against {area}"
+        );
     }
 
     #[test]

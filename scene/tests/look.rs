@@ -6,15 +6,15 @@
 use hde_scene::{ActorKind, Look, Scene, SceneConfig};
 
 fn frame(actor: ActorKind, seed: u64, index: u64, look: Look) -> Vec<u8> {
-    let mut cfg = SceneConfig {
+    let mut scene = Scene::new(SceneConfig {
         seed,
         width: 320,
         height: 240,
         actor,
+        look,
         ..SceneConfig::default()
-    };
-    cfg.look = look;
-    let mut scene = Scene::new(cfg).unwrap();
+    })
+    .unwrap();
     let state = scene.state_at(index);
     let mut rgb = vec![0u8; 320 * 240 * 3];
     scene.render(&state, &mut rgb, 320 * 3).unwrap();
