@@ -249,7 +249,7 @@ FOOTAGE    := .deps/media/market-street-1906.mp4 .deps/media/sports2d-demo.mp4 \
               .deps/media/pose2sim-calib.qca.txt .deps/media/oculus-hall.mp4
 TEACHER    := .deps/teacher/pose_landmark_full.tflite .deps/teacher/venv/.hde-pins
 
-.PHONY: footage teacher test-teacher real-data
+.PHONY: footage teacher test-teacher real-data train-models
 footage: $(FOOTAGE)
 teacher: $(TEACHER)
 
@@ -258,6 +258,12 @@ teacher: $(TEACHER)
 ## by track with the labels checked by eye cleared; tools/real-data.sh)
 real-data: build footage teacher
 	tools/real-data.sh runs
+
+## train-models: the bundled default and vtest models trained again from
+## the real datasets, as their cards say, into runs/models (not models/;
+## about 45 minutes on 2 cores; tools/train-models.sh)
+train-models: real-data
+	tools/train-models.sh runs runs/models
 
 ## test-teacher: the pose teacher end to end on real footage (tests/teacher.rs:
 ## the Sports2D demo recorded through the pipeline, labelled by
