@@ -41,9 +41,10 @@ pub struct SyntheticArgs {
     #[arg(long, value_name = "MIN,MAX", default_value = "5,75", value_parser = min_max)]
     pub elevation_deg: (f64, f64),
     /// How actors are drawn: `blocks` (articulated boxes in saturated
-    /// colours; every bundled model's look) or `street` (persons rounded,
-    /// in street clothes, coats and bags, some with a companion beside
-    /// them; cars unchanged).
+    /// colours; the daemon's synthetic source and the model cards' test
+    /// sets) or `street` (persons rounded, in street clothes, coats and
+    /// bags, some with a companion beside them; cars unchanged; the
+    /// default model's street stage).
     #[arg(long, default_value = "blocks", value_parser = look)]
     pub look: Look,
 }
