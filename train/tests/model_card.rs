@@ -8,7 +8,8 @@
 //! `models/heading-mobilenet-a025-synthetic.md` for the synthetic-only model
 //! it was fine-tuned from, `models/heading-mobilenet-a025-vtest.md` for the
 //! vtest fine-tune) fails here, and so does a generator change that
-//! moves the test set under the cards.
+//! moves the test set under the cards. The figures are read from each
+//! card's table, so the card is the one place they are written.
 
 // Test code: a panic on what it set up itself is its error report.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -17,37 +18,37 @@ use std::path::PathBuf;
 
 use hde_train::data::{Dataset, SyntheticSpec};
 
-/// One row of the card's table: crops, within 22.5°, within 45°, MSE.
+/// One row of a card's table: crops, within 22.5°, within 45°, MSE.
 type Row = (usize, usize, usize, f64);
 
-/// Each model's file in `models/` and its card's table, rows all, person,
-/// car.
-const CARDS: [(&str, [Row; 3]); 3] = [
-    (
-        hde_model::paths::DEFAULT_MODEL,
-        [
-            (480, 410, 445, 0.0964),
-            (240, 179, 210, 0.1399),
-            (240, 231, 235, 0.0529),
-        ],
-    ),
-    (
-        "heading-mobilenet-a025-synthetic.onnx",
-        [
-            (480, 434, 462, 0.0652),
-            (240, 198, 225, 0.0942),
-            (240, 236, 237, 0.0362),
-        ],
-    ),
-    (
-        "heading-mobilenet-a025-vtest.onnx",
-        [
-            (480, 402, 441, 0.0916),
-            (240, 170, 206, 0.1493),
-            (240, 232, 235, 0.0339),
-        ],
-    ),
+/// Each bundled model's file in `models/` with its card beside it.
+const MODELS: [&str; 3] = [
+    hde_model::paths::DEFAULT_MODEL,
+    "heading-mobilenet-a025-synthetic.onnx",
+    "heading-mobilenet-a025-vtest.onnx",
 ];
+
+/// The rows all, person, car of the card's held-out table: `| class | n |
+/// MSE | … | share (count) | share (count) |`, the counts within 22.5° and
+/// within 45° the last two cells that end in an integer in parentheses.
+fn card_rows(card: &str) -> [Row; 3] {
+    ["all", "person", "car"].map(|class| {
+        let line = card
+            .lines()
+            .find(|l| l.starts_with(&format!("| {class} |")))
+            .unwrap_or_else(|| panic!("no `| {class} |` row"));
+        let cells: Vec<&str> = line.split('|').map(str::trim).collect();
+        let counts: Vec<usize> = cells
+            .iter()
+            .filter_map(|c| c.strip_suffix(')')?.rsplit_once('(')?.1.parse().ok())
+            .collect();
+        let [.., within_22, within_45] = counts[..] else {
+            panic!("{line}: two counts in parentheses expected");
+        };
+        let n = cells[2].parse().expect("crops");
+        (n, within_22, within_45, cells[3].parse().expect("MSE"))
+    })
+}
 
 #[test]
 fn the_bundled_models_score_what_their_cards_say_on_the_held_out_set() {
@@ -65,8 +66,10 @@ fn the_bundled_models_score_what_their_cards_say_on_the_held_out_set() {
         ..SyntheticSpec::default()
     };
     let data = Dataset::synthetic(&spec, |_| {}).expect("render the test set");
-    for (file, card) in CARDS {
+    for file in MODELS {
         let model = root.join("models").join(file);
+        let card = model.with_extension("md");
+        let card = card_rows(&std::fs::read_to_string(&card).expect("the card"));
         let preds = hde_train::eval::predict_onnx(&lib, &model, &data).expect("inference");
         let m = hde_train::eval::metrics(&data, &preds);
         for ((name, c), (n, within_22, within_45, mse)) in m.rows().into_iter().zip(card) {
