@@ -338,20 +338,15 @@ mod tests {
         let out = draw(&part(Vector3::new(1.0, 1.0, 0.5), [[200.0; 3]; 6]));
         let root = (10.0f64 * 10.0 - 1.0).sqrt();
         let (ha, hc) = (400.0 / root, 400.0 * 0.5 / root);
-        let mut lit = 0;
+        // Every pixel but one on the ellipse itself (to rounding) is
+        // checked, so the drawn area is the ellipse's to the pixel.
         for (i, p) in out.chunks_exact(3).enumerate() {
             let (u, v) = ((i % 200) as f64 - 100.0, (i / 200) as f64 - 100.0);
             let q = (u / ha).powi(2) + (v / hc).powi(2);
-            lit += usize::from(p[0] > 0);
             if (q - 1.0).abs() > 1e-9 {
                 assert_eq!(p[0] > 0, q < 1.0, "pixel at {u}, {v}: q = {q}");
             }
         }
-        let area = std::f64::consts::PI * ha * hc;
-        assert!(
-            (lit as f64 / area - 1.0).abs() < 0.01,
-            "{lit} px against {area}"
-        );
     }
 
     #[test]
